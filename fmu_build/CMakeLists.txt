@@ -1,0 +1,31 @@
+# Builds the PVPDW biped FMU binary (and, optionally, a small C driver) from the generated
+# model C, the generated variable header and the hand-written FMI 2.0 layer.
+# Needs only a C compiler: `cmake -S . -B build && cmake --build build`.
+cmake_minimum_required(VERSION 3.13)
+project(pvpdw_biped C)
+
+set(MODEL_IDENTIFIER pvpdw_biped CACHE STRING "FMI modelIdentifier (name of the shared library)")
+option(PVPDW_BUILD_EXAMPLE "also build the example co-simulation driver" OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+# Only the fmi2* functions are exported; the CasADi functions stay internal.
+add_library(${MODEL_IDENTIFIER} SHARED fmi2_biped.c pvpdw_model.c)
+target_include_directories(${MODEL_IDENTIFIER} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(${MODEL_IDENTIFIER} PRIVATE CASADI_SYMBOL_EXPORT=)
+set_target_properties(${MODEL_IDENTIFIER} PROPERTIES PREFIX "" C_VISIBILITY_PRESET hidden
+                      C_STANDARD 99)
+if(NOT MSVC)
+  target_compile_options(${MODEL_IDENTIFIER} PRIVATE -Wall)
+  target_link_libraries(${MODEL_IDENTIFIER} PRIVATE m)
+endif()
+
+if(PVPDW_BUILD_EXAMPLE AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/example_cosim.c)
+  add_executable(example_cosim example_cosim.c)
+  target_include_directories(example_cosim PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(example_cosim PRIVATE ${MODEL_IDENTIFIER})
+  if(NOT MSVC)
+    target_link_libraries(example_cosim PRIVATE m)
+  endif()
+endif()

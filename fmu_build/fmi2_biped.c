@@ -1,0 +1,1037 @@
+/*
+ * FMI 2.0 layer of the PVPDW biped: model exchange and co-simulation in one binary.
+ *
+ * The model itself is not here. Its equations come from CasADi-generated C (pvpdw_model.c:
+ * ode, jacobian, outputs, indicators, impact, descriptors) and its variables from the
+ * generated header model_vars.h (written from model/variables.toml). This file holds only
+ * the FMI plumbing: the instance and its state machine, setters and getters with checks,
+ * the heel-strike event logic, the co-simulation solver (Dormand-Prince 5(4) with dense
+ * output and event location) and FMU state handling.
+ */
+#include <float.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "model_vars.h"
+#include "pvpdw_model.h"
+
+#define NX N_STATES
+
+/* ------------------------------------------------------------------ instance */
+typedef enum {
+    ST_INSTANTIATED = 1 << 0,
+    ST_INIT = 1 << 1,
+    ST_EVENT = 1 << 2,       /* ME event mode */
+    ST_CONT = 1 << 3,        /* ME continuous-time mode */
+    ST_STEP_DONE = 1 << 4,   /* CS: ready for the next doStep */
+    ST_STEP_FAILED = 1 << 5, /* CS: a doStep returned fmi2Discard (a fall, a bad impact) */
+    ST_TERMINATED = 1 << 6,
+} ModelState;
+#define ST_ANY (ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_CONT | ST_STEP_DONE | ST_STEP_FAILED | ST_TERMINATED)
+#define ST_RUNNING (ST_EVENT | ST_CONT | ST_STEP_DONE | ST_STEP_FAILED)
+
+/* The co-simulation integrator runs ahead of the communication points on its own step
+ * sequence; communication points are read off its dense output, so results do not depend
+ * on the communication step size. */
+typedef struct {
+    double t, x[NX], f[NX]; /* integrator point and f(t, x) (first stage, FSAL) */
+    double h;               /* next step size to try */
+    int valid;              /* 0: restart from the visible state */
+    /* last accepted segment [t0, t0 + hs] with dense-output coefficients */
+    int have_seg;
+    double t0, hs, t1, r[5][NX]; /* polynomial on [t0, t0 + hs], valid up to t1 */
+    /* a heel strike or failure found inside the segment, at t_ev */
+    int pending;            /* 0 none, 1 heel strike, 2 failure */
+    double t_ev, x_ev[NX];
+    char reason[200];
+    long n_rhs, n_steps, n_rejected;
+} Integrator;
+
+typedef struct {
+    /* ---- everything from here on is the FMU state (copied by get/set FMU state) */
+    int mode;
+    fmi2Type type;
+    int logging_on;
+    double time;
+    double r[N_REAL];
+    fmi2Integer iv[N_INTEGER];
+    fmi2Boolean bv[N_BOOLEAN];
+    double x_foot;        /* discrete state: stance arc-centre offset along x */
+    double t_step_start;  /* time of the heel strike that began the current step */
+    double alpha_prev;    /* -theta1 just after that heel strike */
+    int outputs_dirty;
+    int terminate_requested;
+    double last_successful_time;
+    Integrator ig;
+    /* ---- not part of the FMU state */
+    char instance_name[128];
+    fmi2CallbackFunctions cb;
+    const double *arg[SZ_ARG];
+    double *res[SZ_RES];
+    casadi_int iw[SZ_IW];
+    double w[SZ_W];
+} Model;
+
+#define STATE_BYTES (offsetof(Model, instance_name))
+#define SERIAL_MAGIC 0x50565044u /* "PVPD" */
+
+static const char *CAT_NAMES[] = {"logEvents", "logStatusWarning", "logStatusError", "logAll"};
+enum { LOG_EVENTS, LOG_WARNING, LOG_ERROR, LOG_ALL };
+
+static void logmsg(Model *m, fmi2Status status, int cat, const char *fmt, ...) {
+    char buf[1024];
+    va_list ap;
+    if (!m || !m->cb.logger) return;
+    if (!m->logging_on && status == fmi2OK) return;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    m->cb.logger(m->cb.componentEnvironment, m->instance_name, status, CAT_NAMES[cat], "%s", buf);
+}
+
+#define FAIL(m, ...) (logmsg((m), fmi2Error, LOG_ERROR, __VA_ARGS__), fmi2Error)
+
+static int check_state(Model *m, const char *fn, int allowed) {
+    if (!m) return 0;
+    if (m->mode & allowed) return 1;
+    logmsg(m, fmi2Error, LOG_ERROR, "%s: not allowed in the current state (%s)", fn,
+           m->mode == ST_INSTANTIATED ? "instantiated" : m->mode == ST_INIT ? "initialization mode" :
+           m->mode == ST_EVENT ? "event mode" : m->mode == ST_CONT ? "continuous-time mode" :
+           m->mode == ST_STEP_DONE ? "step complete" : m->mode == ST_STEP_FAILED ? "step failed" :
+           "terminated");
+    return 0;
+}
+
+/* ------------------------------------------------------------------ model calls */
+static void param_vector(const Model *m, double *p) {
+    for (int i = 0; i < N_PARAMS; i++) p[i] = PARAM_VR[i] >= 0 ? m->r[PARAM_VR[i]] : 0.0;
+    for (int i = 0; i < N_BOOLEAN; i++)
+        if (BOOLEAN_PARAM_INDEX[i] >= 0) p[BOOLEAN_PARAM_INDEX[i]] = m->bv[i] ? 1.0 : 0.0;
+}
+
+static void input_vector(const Model *m, double *u) {
+    for (int i = 0; i < N_INPUTS; i++) u[i] = m->r[INPUT_VR[i]];
+}
+
+static void ode(Model *m, const double *x, double *xdot) {
+    double p[N_PARAMS], u[N_INPUTS];
+    param_vector(m, p);
+    input_vector(m, u);
+    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p;
+    m->res[0] = xdot;
+    pvpdw_ode(m->arg, m->res, m->iw, m->w, 0);
+    m->ig.n_rhs++;
+}
+
+static void indicators(Model *m, const double *x, double *z) {
+    double p[N_PARAMS];
+    param_vector(m, p);
+    m->arg[0] = x; m->arg[1] = p;
+    m->res[0] = z;
+    pvpdw_indicators(m->arg, m->res, m->iw, m->w, 0);
+}
+
+static double *state_ptr(Model *m, int i) { return &m->r[STATE_VR[i]]; }
+
+static void get_x(const Model *m, double *x) {
+    for (int i = 0; i < NX; i++) x[i] = m->r[STATE_VR[i]];
+}
+
+static void set_x(Model *m, const double *x) {
+    for (int i = 0; i < NX; i++) *state_ptr(m, i) = x[i];
+    m->outputs_dirty = 1;
+}
+
+/* Derivatives and continuous outputs at the visible state. */
+static void update_outputs(Model *m) {
+    double x[NX], xdot[NX], y[N_OUTPUTS], p[N_PARAMS], u[N_INPUTS];
+    if (!m->outputs_dirty) return;
+    get_x(m, x);
+    ode(m, x, xdot);
+    param_vector(m, p);
+    input_vector(m, u);
+    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p; m->arg[3] = &m->x_foot;
+    m->res[0] = y;
+    pvpdw_outputs(m->arg, m->res, m->iw, m->w, 0);
+    for (int i = 0; i < NX; i++) m->r[DERIVATIVE_VR[i]] = xdot[i];
+    for (int i = 0; i < N_OUTPUTS; i++) m->r[OUTPUT_VR[i]] = y[i];
+    m->outputs_dirty = 0;
+}
+
+/* Is x (at the guard) a heel strike rather than the mid-stance scuffing crossing? */
+static int is_heel_strike(const double *x) {
+    double sum = x[0] + x[1], thH = x[0] - x[1];
+    return thH > 0 && x[2] + x[3] > 0 && sum <= thH;
+}
+
+/* Apply the heel strike to x (pre-impact, at time t): update the per-step outputs and the
+ * step bookkeeping, write the post-impact state to x. Returns 0, or 1 with `reason` filled
+ * when the impact is not physical. */
+static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
+    double p[N_PARAMS], xp[NX], imp[2], lift, eloss, dxf, desc[4];
+    double alpha = x[0], T = t - m->t_step_start;
+    param_vector(m, p);
+    m->arg[0] = x; m->arg[1] = p;
+    m->res[0] = xp; m->res[1] = imp; m->res[2] = &lift; m->res[3] = &eloss; m->res[4] = &dxf;
+    pvpdw_impact(m->arg, m->res, m->iw, m->w, 0);
+    {
+        double ap = m->alpha_prev, W = x[4], Wabs = x[5];
+        m->arg[0] = &ap; m->arg[1] = &alpha; m->arg[2] = &T; m->arg[3] = &W; m->arg[4] = &Wabs;
+        m->arg[5] = p;
+        m->res[0] = &desc[0]; m->res[1] = &desc[1]; m->res[2] = &desc[2]; m->res[3] = &desc[3];
+        pvpdw_descriptors(m->arg, m->res, m->iw, m->w, 0);
+    }
+    m->iv[VR_step_count] += 1;
+    m->r[VR_t_impact_last] = t;
+    m->r[VR_alpha_prev_last] = m->alpha_prev;
+    m->r[VR_alpha_last] = alpha;
+    m->r[VR_T_last] = T;
+    m->r[VR_dX_last] = desc[0];
+    m->r[VR_v_last] = desc[1];
+    m->r[VR_dE_last] = desc[2];
+    m->r[VR_abs_work_last] = x[5];
+    m->r[VR_SR_last] = desc[3];
+    m->r[VR_impulse_x_last] = imp[0];
+    m->r[VR_impulse_y_last] = imp[1];
+    m->r[VR_liftoff_speed_last] = lift;
+    m->r[VR_E_loss_last] = eloss;
+    m->r[VR_theta1_plus] = xp[0];
+    m->r[VR_theta2_plus] = xp[1];
+    m->r[VR_dtheta1_plus] = xp[2];
+    m->r[VR_dtheta2_plus] = xp[3];
+    logmsg(m, fmi2OK, LOG_EVENTS, "heel strike %d at t = %.12g s: alpha = %.10g rad, T = %.10g s, "
+           "dX = %.10g m, SR = %.10g, impulse = (%.6g, %.6g) N s", (int)m->iv[VR_step_count], t,
+           alpha, T, desc[0], desc[3], imp[0], imp[1]);
+    if (!(imp[1] > 0)) {
+        snprintf(reason, n, "non-physical heel strike at t = %.12g s: vertical impulse %.6g N s is not positive", t, imp[1]);
+        return 1;
+    }
+    if (!(lift > 0)) {
+        snprintf(reason, n, "non-physical heel strike at t = %.12g s: the old stance foot does not leave the ground (upward speed %.6g m/s)", t, lift);
+        return 1;
+    }
+    if (T < 1e-6) {
+        snprintf(reason, n, "degenerate step at t = %.12g s: two heel strikes %.3g s apart", t, T);
+        return 1;
+    }
+    memcpy(x, xp, sizeof xp);
+    m->x_foot += dxf;
+    m->t_step_start = t;
+    m->alpha_prev = -xp[0];
+    return 0;
+}
+
+static void fall_reason(Model *m, double t, const double *x, char *reason, size_t n) {
+    double p[N_PARAMS];
+    param_vector(m, p);
+    snprintf(reason, n, "the biped fell at t = %.12g s (theta1 = %.6g, theta2 = %.6g rad; hip below "
+             "y_hip_min = %g m or a leg past horizontal)", t, x[0], x[1], m->r[VR_y_hip_min]);
+}
+
+/* ------------------------------------------------------------------ parameter checks */
+static const char *real_check(int vr, double v, char *buf, size_t n) {
+    const double lo = REAL_MIN[vr], hi = REAL_MAX[vr];
+    if (!isfinite(v)) {
+        snprintf(buf, n, "%s = %g is not a finite number", REAL_NAME[vr], v);
+        return buf;
+    }
+    if ((!isnan(lo) && (REAL_MIN_EXCL[vr] ? v <= lo : v < lo)) ||
+        (!isnan(hi) && (REAL_MAX_EXCL[vr] ? v >= hi : v > hi))) {
+        snprintf(buf, n, "%s = %g is outside its valid range %c%g, %g%c", REAL_NAME[vr], v,
+                 REAL_MIN_EXCL[vr] ? '(' : '[', lo, hi, REAL_MAX_EXCL[vr] ? ')' : ']');
+        return buf;
+    }
+    return NULL;
+}
+
+/* Conditions that involve more than one parameter, or the start state. */
+static const char *consistency_check(Model *m, char *buf, size_t n) {
+    double l = m->r[VR_a] + m->r[VR_b], x[NX], z[N_INDICATORS];
+    if (!(m->r[VR_R] < l)) {
+        snprintf(buf, n, "R = %g must be smaller than the leg length l = a + b = %g", m->r[VR_R], l);
+        return buf;
+    }
+    get_x(m, x);
+    for (int i = 0; i < NX; i++)
+        if (!isfinite(x[i])) {
+            snprintf(buf, n, "start value %s = %g is not finite", REAL_NAME[STATE_VR[i]], x[i]);
+            return buf;
+        }
+    indicators(m, x, z);
+    if (!(z[1] > 0)) {
+        snprintf(buf, n, "the start state has already fallen (theta1 = %g, theta2 = %g rad: hip "
+                 "below y_hip_min or a leg past horizontal)", x[0], x[1]);
+        return buf;
+    }
+    return NULL;
+}
+
+/* ------------------------------------------------------------------ co-simulation solver */
+/* Dormand-Prince 5(4) tableau (Hairer, Norsett & Wanner), with its dense output. */
+static const double A21 = 1.0 / 5;
+static const double A31 = 3.0 / 40, A32 = 9.0 / 40;
+static const double A41 = 44.0 / 45, A42 = -56.0 / 15, A43 = 32.0 / 9;
+static const double A51 = 19372.0 / 6561, A52 = -25360.0 / 2187, A53 = 64448.0 / 6561, A54 = -212.0 / 729;
+static const double A61 = 9017.0 / 3168, A62 = -355.0 / 33, A63 = 46732.0 / 5247, A64 = 49.0 / 176,
+                    A65 = -5103.0 / 18656;
+static const double A71 = 35.0 / 384, A73 = 500.0 / 1113, A74 = 125.0 / 192, A75 = -2187.0 / 6784,
+                    A76 = 11.0 / 84;
+static const double E1 = 71.0 / 57600, E3 = -71.0 / 16695, E4 = 71.0 / 1920, E5 = -17253.0 / 339200,
+                    E6 = 22.0 / 525, E7 = -1.0 / 40;
+static const double D1 = -12715105075.0 / 11282082432.0, D3 = 87487479700.0 / 32700410799.0,
+                    D4 = -10690763975.0 / 1880347072.0, D5 = 701980252875.0 / 199316789632.0,
+                    D6 = -1453857185.0 / 822651844.0, D7 = 69997945.0 / 29380423.0;
+
+static void dense(const Integrator *ig, double t, double *x) {
+    const double s = (t - ig->t0) / ig->hs, s1 = 1.0 - s;
+    for (int i = 0; i < NX; i++)
+        x[i] = ig->r[0][i] + s * (ig->r[1][i] + s1 * (ig->r[2][i] + s * (ig->r[3][i] + s1 * ig->r[4][i])));
+}
+
+static void ig_restart(Model *m) {
+    Integrator *ig = &m->ig;
+    ig->t = m->time;
+    get_x(m, ig->x);
+    ode(m, ig->x, ig->f);
+    if (!(ig->h > 0)) ig->h = 1e-3;
+    ig->valid = 1;
+    ig->have_seg = 0;
+    ig->pending = 0;
+}
+
+/* Guard value of one indicator: heel strike crosses upward, a fall downward. */
+static double guard(Model *m, const double *x, int which) {
+    double z[N_INDICATORS];
+    indicators(m, x, z);
+    return which == 0 ? z[0] : -z[1];
+}
+
+/* First upward crossing of guard `which` in the segment after time ta; Illinois method on the
+ * dense output. Returns 1 and the time when found. */
+static int find_crossing(Model *m, int which, double ta, double *t_root) {
+    Integrator *ig = &m->ig;
+    const int NS = 4; /* sub-intervals scanned, to catch a crossing and return within a step */
+    double x[NX], tb, ga, gb;
+    dense(ig, ta, x);
+    ga = guard(m, x, which);
+    for (int k = 1; k <= NS; k++) {
+        tb = ig->t0 + ig->hs * k / NS;
+        if (tb <= ta) continue;
+        dense(ig, tb, x);
+        gb = guard(m, x, which);
+        if (ga < 0 && gb >= 0) {
+            double a = ta, b = tb, fa = ga, fb = gb, c = b;
+            int side = 0;
+            for (int it = 0; it < 200 && b - a > 1e-13; it++) {
+                double fc;
+                c = (a * fb - b * fa) / (fb - fa);
+                if (!(c > a && c < b)) c = 0.5 * (a + b);
+                dense(ig, c, x);
+                fc = guard(m, x, which);
+                if (fc >= 0) { b = c; fb = fc; if (side == 1) fa *= 0.5; side = 1; }
+                else { a = c; fa = fc; if (side == -1) fb *= 0.5; side = -1; }
+            }
+            *t_root = b;  /* the guard is reached (>= 0) at b, within 1e-13 s of the root */
+            return 1;
+        }
+        ta = tb;
+        ga = gb;
+    }
+    return 0;
+}
+
+/* One accepted step of the integrator, with the events inside it located. Returns 0, or -1
+ * when the step size underflows or the right-hand side is not finite. */
+static int ig_step(Model *m, char *reason, size_t n) {
+    Integrator *ig = &m->ig;
+    const double tol = m->r[VR_tol];
+    double k2[NX], k3[NX], k4[NX], k5[NX], k6[NX], k7[NX], xs[NX], x1[NX];
+    for (int attempt = 0; attempt < 100; attempt++) {
+        const double h = ig->h, *k1 = ig->f, *x = ig->x;
+        double err = 0;
+        int i;
+        for (i = 0; i < NX; i++) xs[i] = x[i] + h * A21 * k1[i];
+        ode(m, xs, k2);
+        for (i = 0; i < NX; i++) xs[i] = x[i] + h * (A31 * k1[i] + A32 * k2[i]);
+        ode(m, xs, k3);
+        for (i = 0; i < NX; i++) xs[i] = x[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i]);
+        ode(m, xs, k4);
+        for (i = 0; i < NX; i++) xs[i] = x[i] + h * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]);
+        ode(m, xs, k5);
+        for (i = 0; i < NX; i++)
+            xs[i] = x[i] + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
+        ode(m, xs, k6);
+        for (i = 0; i < NX; i++)
+            x1[i] = x[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
+        ode(m, x1, k7);
+        for (i = 0; i < NX; i++) {
+            double e = h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
+            double sc = tol + tol * fmax(fabs(x[i]), fabs(x1[i]));
+            err += (e / sc) * (e / sc);
+        }
+        err = sqrt(err / NX);
+        if (!isfinite(err)) err = 1e10;
+        if (err <= 1.0) {
+            Integrator *g = ig;
+            for (i = 0; i < NX; i++) {
+                double d = x1[i] - x[i];
+                g->r[0][i] = x[i];
+                g->r[1][i] = d;
+                g->r[2][i] = h * k1[i] - d;
+                g->r[3][i] = d - h * k7[i] - g->r[2][i];
+                g->r[4][i] = h * (D1 * k1[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * k7[i]);
+            }
+            g->t0 = ig->t;
+            g->hs = h;
+            g->t1 = ig->t + h;
+            g->have_seg = 1;
+            ig->t += h;
+            memcpy(ig->x, x1, sizeof x1);
+            memcpy(ig->f, k7, sizeof k7);
+            ig->n_steps++;
+            ig->h = h * fmin(5.0, fmax(0.2, 0.9 * pow(fmax(err, 1e-10), -0.2)));
+            break;
+        }
+        ig->n_rejected++;
+        ig->h = h * fmax(0.1, 0.9 * pow(err, -0.2));
+        if (ig->h < 1e-14 * fmax(1.0, fabs(ig->t))) {
+            snprintf(reason, n, "step size underflow at t = %.12g s (the motion is singular or not finite)", ig->t);
+            return -1;
+        }
+    }
+    if (!ig->have_seg || ig->t1 != ig->t) {
+        snprintf(reason, n, "no accepted step at t = %.12g s after 100 tries", ig->t);
+        return -1;
+    }
+    /* events inside the accepted segment: the earliest heel strike or fall */
+    {
+        double t_hs = INFINITY, t_fall = INFINITY, tr, ta = ig->t0, x[NX];
+        while (find_crossing(m, 0, ta, &tr)) {
+            dense(ig, tr, x);
+            if (is_heel_strike(x)) { t_hs = tr; break; }
+            ta = tr; /* a scuffing crossing: ignored, look further */
+            /* move past the crossing: the guard must go negative before the next one counts */
+            while (ta < ig->t0 + ig->hs) {
+                double t2 = fmin(ig->t0 + ig->hs, ta + ig->hs / 64);
+                dense(ig, t2, x);
+                ta = t2;
+                if (guard(m, x, 0) < 0) break;
+            }
+        }
+        if (find_crossing(m, 1, ig->t0, &tr)) t_fall = tr;
+        if (t_hs < INFINITY || t_fall < INFINITY) {
+            ig->pending = t_hs <= t_fall ? 1 : 2;
+            ig->t_ev = fmin(t_hs, t_fall);
+            dense(ig, ig->t_ev, ig->x_ev);
+            ig->t1 = ig->t_ev; /* the segment is valid up to the event */
+        }
+    }
+    return 0;
+}
+
+/* A run-ending failure at time t (state x): log it, keep the time, refuse further steps. */
+static fmi2Status step_failure(Model *m, double t, const double *x, const char *reason) {
+    m->time = t;
+    set_x(m, x);
+    m->last_successful_time = t;
+    m->terminate_requested = 1;
+    m->mode = ST_STEP_FAILED;
+    logmsg(m, fmi2Discard, LOG_WARNING, "%s", reason);
+    return fmi2Discard;
+}
+
+/* Advance the co-simulation to `target`; the visible state is read off the dense output. */
+static fmi2Status cs_advance(Model *m, double target) {
+    Integrator *ig = &m->ig;
+    char reason[256];
+    double x[NX];
+    long guard_steps = 0;
+    if (!ig->valid) ig_restart(m);
+    for (;;) {
+        if (ig->pending && ig->t_ev <= target) {
+            memcpy(x, ig->x_ev, sizeof x);
+            if (ig->pending == 2) {
+                fall_reason(m, ig->t_ev, x, reason, sizeof reason);
+                return step_failure(m, ig->t_ev, x, reason);
+            }
+            if (heel_strike(m, ig->t_ev, x, reason, sizeof reason))
+                return step_failure(m, ig->t_ev, ig->x_ev, reason);
+            ig->t = ig->t_ev;
+            memcpy(ig->x, x, sizeof x);
+            ode(m, ig->x, ig->f);
+            ig->pending = 0;
+            ig->have_seg = 0;
+            continue;
+        }
+        if ((ig->have_seg && target <= ig->t1) || (!ig->have_seg && target <= ig->t)) break;
+        if (++guard_steps > 10000000L) {
+            snprintf(reason, sizeof reason, "more than 1e7 solver steps in one communication step at t = %.12g s", ig->t);
+            return step_failure(m, ig->t, ig->x, reason);
+        }
+        if (ig_step(m, reason, sizeof reason) < 0) {
+            dense(ig, ig->t0, x);
+            return step_failure(m, ig->t, ig->x, reason);
+        }
+    }
+    if (ig->have_seg) dense(ig, target, x);
+    else memcpy(x, ig->x, sizeof x);
+    set_x(m, x);
+    m->time = target;
+    m->last_successful_time = target;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ instance set-up */
+static void set_defaults(Model *m) {
+    for (int i = 0; i < N_REAL; i++) m->r[i] = REAL_START[i];
+    for (int i = 0; i < N_STEP_REAL; i++) m->r[STEP_REAL_VR[i]] = NAN; /* no step yet */
+    for (int i = 0; i < N_INTEGER; i++) m->iv[i] = 0;
+    for (int i = 0; i < N_BOOLEAN; i++) m->bv[i] = BOOLEAN_START[i];
+    m->time = 0;
+    m->x_foot = 0;
+    m->outputs_dirty = 1;
+    m->terminate_requested = 0;
+    m->last_successful_time = 0;
+    memset(&m->ig, 0, sizeof m->ig);
+}
+
+/* The state after a heel strike is where a step starts: at initialization, step 0 starts. */
+static void begin_first_step(Model *m) {
+    double x[NX];
+    get_x(m, x);
+    m->t_step_start = m->time;
+    m->alpha_prev = -x[0];
+    m->r[VR_theta1_plus] = x[0];
+    m->r[VR_theta2_plus] = x[1];
+    m->r[VR_dtheta1_plus] = x[2];
+    m->r[VR_dtheta2_plus] = x[3];
+    m->outputs_dirty = 1;
+    m->ig.valid = 0;
+}
+
+/* ------------------------------------------------------------------ FMI: common */
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn) {
+    Model *m;
+    (void)resources; (void)visible;
+    if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
+    if (!guid || strcmp(guid, MODEL_GUID) != 0) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
+                              "fmi2Instantiate: GUID %s does not match this binary's %s", guid ? guid : "(null)", MODEL_GUID);
+        return NULL;
+    }
+    if (type != fmi2ModelExchange && type != fmi2CoSimulation) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
+                              "fmi2Instantiate: unknown fmuType %d", (int)type);
+        return NULL;
+    }
+    m = (Model *)functions->allocateMemory(1, sizeof(Model));
+    if (!m) return NULL;
+    memset(m, 0, sizeof *m);
+    m->cb = *functions;
+    snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : "pvpdw_biped");
+    m->type = type;
+    m->logging_on = loggingOn ? 1 : 0;
+    set_defaults(m);
+    m->mode = ST_INSTANTIATED;
+    return m;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!m) return;
+    m->cb.freeMemory(m);
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
+    Model *m = (Model *)c;
+    if (!m) return fmi2Error;
+    for (size_t i = 0; i < n; i++) {
+        int ok = 0;
+        for (size_t k = 0; k < sizeof CAT_NAMES / sizeof *CAT_NAMES; k++)
+            if (cats && cats[i] && strcmp(cats[i], CAT_NAMES[k]) == 0) ok = 1;
+        if (!ok) return FAIL(m, "fmi2SetDebugLogging: unknown log category %s", cats && cats[i] ? cats[i] : "(null)");
+    }
+    m->logging_on = loggingOn ? 1 : 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real t0,
+                               fmi2Boolean stopDefined, fmi2Real tStop) {
+    Model *m = (Model *)c;
+    char buf[200];
+    if (!check_state(m, "fmi2SetupExperiment", ST_INSTANTIATED)) return fmi2Error;
+    if (!isfinite(t0)) return FAIL(m, "fmi2SetupExperiment: startTime = %g is not finite", t0);
+    if (stopDefined && !(tStop >= t0)) return FAIL(m, "fmi2SetupExperiment: stopTime %g before startTime %g", tStop, t0);
+    if (tolDefined) {
+        if (real_check(VR_tol, tol, buf, sizeof buf)) return FAIL(m, "fmi2SetupExperiment: tolerance: %s", buf);
+        m->r[VR_tol] = tol;
+    }
+    m->time = t0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2EnterInitializationMode", ST_INSTANTIATED)) return fmi2Error;
+    m->mode = ST_INIT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    Model *m = (Model *)c;
+    char buf[300];
+    if (!check_state(m, "fmi2ExitInitializationMode", ST_INIT)) return fmi2Error;
+    if (consistency_check(m, buf, sizeof buf)) return FAIL(m, "fmi2ExitInitializationMode: %s", buf);
+    begin_first_step(m);
+    m->mode = m->type == fmi2ModelExchange ? ST_EVENT : ST_STEP_DONE;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2Terminate", ST_RUNNING)) return fmi2Error;
+    m->mode = ST_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!m) return fmi2Error;
+    set_defaults(m);
+    m->mode = ST_INSTANTIATED;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ FMI: getters and setters */
+static int vr_ok(Model *m, const char *fn, fmi2ValueReference vr, int n) {
+    if (vr < (fmi2ValueReference)n) return 1;
+    logmsg(m, fmi2Error, LOG_ERROR, "%s: unknown value reference %u", fn, (unsigned)vr);
+    return 0;
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[]) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetReal", ST_ANY)) return fmi2Error;
+    if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetReal: null array");
+    for (size_t i = 0; i < n; i++)
+        if (!vr_ok(m, "fmi2GetReal", vr[i], N_REAL)) return fmi2Error;
+    update_outputs(m);
+    for (size_t i = 0; i < n; i++) value[i] = m->r[vr[i]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[]) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetInteger", ST_ANY)) return fmi2Error;
+    if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetInteger: null array");
+    for (size_t i = 0; i < n; i++) {
+        if (!vr_ok(m, "fmi2GetInteger", vr[i], N_INTEGER)) return fmi2Error;
+        value[i] = m->iv[vr[i]];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[]) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetBoolean", ST_ANY)) return fmi2Error;
+    if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetBoolean: null array");
+    for (size_t i = 0; i < n; i++) {
+        if (!vr_ok(m, "fmi2GetBoolean", vr[i], N_BOOLEAN)) return fmi2Error;
+        value[i] = m->bv[vr[i]];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {
+    Model *m = (Model *)c;
+    (void)vr; (void)value;
+    if (!check_state(m, "fmi2GetString", ST_ANY)) return fmi2Error;
+    if (n > 0) return FAIL(m, "fmi2GetString: the model has no String variables (value reference %u)", vr ? (unsigned)vr[0] : 0u);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[]) {
+    Model *m = (Model *)c;
+    char buf[300];
+    int input_changed = 0;
+    if (!check_state(m, "fmi2SetReal", ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_CONT | ST_STEP_DONE)) return fmi2Error;
+    if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2SetReal: null array");
+    /* check everything first: a refused call changes nothing */
+    for (size_t i = 0; i < n; i++) {
+        int kind;
+        if (!vr_ok(m, "fmi2SetReal", vr[i], N_REAL)) return fmi2Error;
+        kind = REAL_KIND[vr[i]];
+        if (kind == KIND_PARAMETER || kind == KIND_SETTING || kind == KIND_STATE) {
+            if (!(m->mode & (ST_INSTANTIATED | ST_INIT)))
+                return FAIL(m, "fmi2SetReal: %s can only be set before initialization ends", REAL_NAME[vr[i]]);
+        } else if (kind != KIND_INPUT) {
+            return FAIL(m, "fmi2SetReal: %s is %s and cannot be set", REAL_NAME[vr[i]],
+                        kind == KIND_DERIVATIVE ? "a derivative" : "an output");
+        }
+        if (real_check(vr[i], value[i], buf, sizeof buf)) return FAIL(m, "fmi2SetReal: %s", buf);
+    }
+    for (size_t i = 0; i < n; i++) {
+        if (REAL_KIND[vr[i]] == KIND_INPUT && m->r[vr[i]] != value[i]) input_changed = 1;
+        m->r[vr[i]] = value[i];
+    }
+    if (input_changed) m->ig.valid = 0; /* the solver restarts from the current state */
+    m->outputs_dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[]) {
+    Model *m = (Model *)c;
+    (void)value;
+    if (!check_state(m, "fmi2SetInteger", ST_ANY)) return fmi2Error;
+    for (size_t i = 0; i < n; i++) {
+        if (!vr || !vr_ok(m, "fmi2SetInteger", vr[i], N_INTEGER)) return fmi2Error;
+        return FAIL(m, "fmi2SetInteger: %s is an output and cannot be set", INTEGER_NAME[vr[i]]);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[]) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2SetBoolean", ST_ANY)) return fmi2Error;
+    if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2SetBoolean: null array");
+    for (size_t i = 0; i < n; i++) {
+        if (!vr_ok(m, "fmi2SetBoolean", vr[i], N_BOOLEAN)) return fmi2Error;
+        if (!(m->mode & (ST_INSTANTIATED | ST_INIT)))
+            return FAIL(m, "fmi2SetBoolean: %s can only be set before initialization ends", BOOLEAN_NAME[vr[i]]);
+    }
+    for (size_t i = 0; i < n; i++) m->bv[vr[i]] = value[i] ? fmi2True : fmi2False;
+    m->outputs_dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
+    Model *m = (Model *)c;
+    (void)value;
+    if (!check_state(m, "fmi2SetString", ST_ANY)) return fmi2Error;
+    if (n > 0) return FAIL(m, "fmi2SetString: the model has no String variables (value reference %u)", vr ? (unsigned)vr[0] : 0u);
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ FMI: FMU state */
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetFMUstate", ST_ANY)) return fmi2Error;
+    if (!state) return FAIL(m, "fmi2GetFMUstate: null pointer");
+    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
+    if (!*state) return FAIL(m, "fmi2GetFMUstate: out of memory");
+    memcpy(*state, m, STATE_BYTES);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2SetFMUstate", ST_ANY)) return fmi2Error;
+    if (!state) return FAIL(m, "fmi2SetFMUstate: null state");
+    if (((const Model *)state)->type != m->type) return FAIL(m, "fmi2SetFMUstate: state of another interface type");
+    memcpy(m, state, STATE_BYTES);
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    Model *m = (Model *)c;
+    if (!m) return fmi2Error;
+    if (state && *state) {
+        m->cb.freeMemory(*state);
+        *state = NULL;
+    }
+    return fmi2OK;
+}
+
+typedef struct { unsigned magic, bytes; char guid[48]; } SerialHeader;
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
+    Model *m = (Model *)c;
+    (void)state;
+    if (!check_state(m, "fmi2SerializedFMUstateSize", ST_ANY)) return fmi2Error;
+    if (!size) return FAIL(m, "fmi2SerializedFMUstateSize: null pointer");
+    *size = sizeof(SerialHeader) + STATE_BYTES;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
+    Model *m = (Model *)c;
+    SerialHeader h;
+    if (!check_state(m, "fmi2SerializeFMUstate", ST_ANY)) return fmi2Error;
+    if (!state || !bytes) return FAIL(m, "fmi2SerializeFMUstate: null pointer");
+    if (size < sizeof h + STATE_BYTES) return FAIL(m, "fmi2SerializeFMUstate: buffer of %zu bytes is too small", size);
+    memset(&h, 0, sizeof h);
+    h.magic = SERIAL_MAGIC;
+    h.bytes = (unsigned)STATE_BYTES;
+    snprintf(h.guid, sizeof h.guid, "%s", MODEL_GUID);
+    memcpy(bytes, &h, sizeof h);
+    memcpy(bytes + sizeof h, state, STATE_BYTES);
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
+    Model *m = (Model *)c;
+    SerialHeader h;
+    if (!check_state(m, "fmi2DeSerializeFMUstate", ST_ANY)) return fmi2Error;
+    if (!bytes || !state) return FAIL(m, "fmi2DeSerializeFMUstate: null pointer");
+    if (size != sizeof h + STATE_BYTES) return FAIL(m, "fmi2DeSerializeFMUstate: %zu bytes is not a state of this FMU", size);
+    memcpy(&h, bytes, sizeof h);
+    if (h.magic != SERIAL_MAGIC || h.bytes != STATE_BYTES || strncmp(h.guid, MODEL_GUID, sizeof h.guid) != 0)
+        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (GUID %s)", MODEL_GUID);
+    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
+    if (!*state) return FAIL(m, "fmi2DeSerializeFMUstate: out of memory");
+    memcpy(*state, bytes + sizeof h, STATE_BYTES);
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ FMI: directional derivatives */
+static int row_of(fmi2ValueReference vr) {
+    for (int i = 0; i < NX; i++) if ((int)vr == DERIVATIVE_VR[i]) return i;
+    for (int i = 0; i < N_OUTPUTS; i++) if ((int)vr == OUTPUT_VR[i]) return NX + i;
+    return -1;
+}
+
+static int col_of(fmi2ValueReference vr) {
+    for (int i = 0; i < NX; i++) if ((int)vr == STATE_VR[i]) return i;
+    for (int i = 0; i < N_INPUTS; i++) if ((int)vr == INPUT_VR[i]) return NX + i;
+    return -1;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vU[], size_t nU,
+                                        const fmi2ValueReference vK[], size_t nK, const fmi2Real dvK[],
+                                        fmi2Real dvU[]) {
+    enum { NROW = NX + N_OUTPUTS, NCOL = NX + N_INPUTS };
+    Model *m = (Model *)c;
+    double J[NROW * NCOL], x[NX], u[N_INPUTS], p[N_PARAMS];
+    if (!check_state(m, "fmi2GetDirectionalDerivative", ST_INIT | ST_RUNNING)) return fmi2Error;
+    if ((nU && (!vU || !dvU)) || (nK && (!vK || !dvK))) return FAIL(m, "fmi2GetDirectionalDerivative: null array");
+    for (size_t k = 0; k < nK; k++) {
+        if (col_of(vK[k]) < 0)
+            return FAIL(m, "fmi2GetDirectionalDerivative: value reference %u is not a state or an input", (unsigned)vK[k]);
+        if (!isfinite(dvK[k])) return FAIL(m, "fmi2GetDirectionalDerivative: seed %g is not finite", dvK[k]);
+    }
+    for (size_t i = 0; i < nU; i++)
+        if (row_of(vU[i]) < 0)
+            return FAIL(m, "fmi2GetDirectionalDerivative: value reference %u is not a derivative or a continuous output", (unsigned)vU[i]);
+    get_x(m, x);
+    input_vector(m, u);
+    param_vector(m, p);
+    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p; m->arg[3] = &m->x_foot;
+    m->res[0] = J;
+    pvpdw_jacobian(m->arg, m->res, m->iw, m->w, 0);
+    for (size_t i = 0; i < nU; i++) {
+        int r = row_of(vU[i]);
+        dvU[i] = 0;
+        for (size_t k = 0; k < nK; k++) dvU[i] += J[r + NROW * col_of(vK[k])] * dvK[k]; /* column-major */
+    }
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ FMI: model exchange */
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2EnterEventMode", ST_EVENT | ST_CONT)) return fmi2Error;
+    m->mode = ST_EVENT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
+    Model *m = (Model *)c;
+    double x[NX], z[N_INDICATORS];
+    char reason[256];
+    if (!check_state(m, "fmi2NewDiscreteStates", ST_EVENT)) return fmi2Error;
+    if (!info) return FAIL(m, "fmi2NewDiscreteStates: null eventInfo");
+    memset(info, 0, sizeof *info);
+    get_x(m, x);
+    indicators(m, x, z);
+    if (!(z[1] > 0)) {
+        fall_reason(m, m->time, x, reason, sizeof reason);
+        logmsg(m, fmi2Warning, LOG_WARNING, "%s", reason);
+        m->terminate_requested = 1;
+        m->last_successful_time = m->time;
+        info->terminateSimulation = fmi2True;
+        return fmi2OK;
+    }
+    /* the importer located a sign change of the heel-strike indicator */
+    if (m->time > m->t_step_start && z[0] >= -1e-6 && is_heel_strike(x)) {
+        if (heel_strike(m, m->time, x, reason, sizeof reason)) {
+            logmsg(m, fmi2Warning, LOG_WARNING, "%s", reason);
+            m->terminate_requested = 1;
+            m->last_successful_time = m->time;
+            info->terminateSimulation = fmi2True;
+            return fmi2OK;
+        }
+        set_x(m, x);
+        info->valuesOfContinuousStatesChanged = fmi2True;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2EnterContinuousTimeMode", ST_EVENT)) return fmi2Error;
+    m->mode = ST_CONT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetPrior, fmi2Boolean *enterEvent,
+                                       fmi2Boolean *terminate) {
+    Model *m = (Model *)c;
+    (void)noSetPrior;
+    if (!check_state(m, "fmi2CompletedIntegratorStep", ST_CONT)) return fmi2Error;
+    if (!enterEvent || !terminate) return FAIL(m, "fmi2CompletedIntegratorStep: null pointer");
+    *enterEvent = fmi2False;
+    *terminate = m->terminate_requested ? fmi2True : fmi2False;
+    m->last_successful_time = m->time;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real t) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2SetTime", ST_EVENT | ST_CONT)) return fmi2Error;
+    if (!isfinite(t)) return FAIL(m, "fmi2SetTime: time %g is not finite", t);
+    m->time = t;
+    m->outputs_dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2SetContinuousStates", ST_EVENT | ST_CONT)) return fmi2Error;
+    if (nx != NX || !x) return FAIL(m, "fmi2SetContinuousStates: expected %d states, got %zu", NX, nx);
+    for (size_t i = 0; i < nx; i++)
+        if (!isfinite(x[i])) return FAIL(m, "fmi2SetContinuousStates: %s = %g is not finite", REAL_NAME[STATE_VR[i]], x[i]);
+    set_x(m, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetDerivatives", ST_INIT | ST_EVENT | ST_CONT | ST_TERMINATED)) return fmi2Error;
+    if (nx != NX || !dx) return FAIL(m, "fmi2GetDerivatives: expected %d derivatives, got %zu", NX, nx);
+    update_outputs(m);
+    for (int i = 0; i < NX; i++) dx[i] = m->r[DERIVATIVE_VR[i]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t ni) {
+    Model *m = (Model *)c;
+    double x[NX];
+    if (!check_state(m, "fmi2GetEventIndicators", ST_INIT | ST_EVENT | ST_CONT | ST_TERMINATED)) return fmi2Error;
+    if (ni != N_INDICATORS || !z) return FAIL(m, "fmi2GetEventIndicators: expected %d indicators, got %zu", N_INDICATORS, ni);
+    get_x(m, x);
+    indicators(m, x, z);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetContinuousStates", ST_INIT | ST_EVENT | ST_CONT | ST_TERMINATED)) return fmi2Error;
+    if (nx != NX || !x) return FAIL(m, "fmi2GetContinuousStates: expected %d states, got %zu", NX, nx);
+    get_x(m, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetNominalsOfContinuousStates", ST_ANY)) return fmi2Error;
+    if (nx != NX || !x) return FAIL(m, "fmi2GetNominalsOfContinuousStates: expected %d states, got %zu", NX, nx);
+    for (size_t i = 0; i < nx; i++) x[i] = 1.0;
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ FMI: co-simulation */
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    Model *m = (Model *)c;
+    (void)vr; (void)order; (void)value;
+    if (!check_state(m, "fmi2SetRealInputDerivatives", ST_ANY)) return fmi2Error;
+    if (n == 0) return fmi2OK;
+    return FAIL(m, "fmi2SetRealInputDerivatives: inputs are held constant over a step (canInterpolateInputs is false)");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    Model *m = (Model *)c;
+    (void)vr; (void)order; (void)value;
+    if (!check_state(m, "fmi2GetRealOutputDerivatives", ST_ANY)) return fmi2Error;
+    if (n == 0) return fmi2OK;
+    return FAIL(m, "fmi2GetRealOutputDerivatives: output derivatives are not provided (maxOutputDerivativeOrder is 0)");
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real tc, fmi2Real h, fmi2Boolean noSetPrior) {
+    Model *m = (Model *)c;
+    (void)noSetPrior;
+    if (!check_state(m, "fmi2DoStep", ST_STEP_DONE)) return fmi2Error;
+    if (m->type != fmi2CoSimulation) return FAIL(m, "fmi2DoStep: instance is not a co-simulation instance");
+    if (!isfinite(tc) || !isfinite(h) || h < 0)
+        return FAIL(m, "fmi2DoStep: communication step from %g with size %g is not a finite forward step", tc, h);
+    if (fabs(tc - m->time) > 1e-9 * fmax(1.0, fabs(m->time)))
+        return FAIL(m, "fmi2DoStep: currentCommunicationPoint %.17g differs from the FMU's time %.17g", tc, m->time);
+    if (h == 0) return fmi2OK;
+    return cs_advance(m, m->time + h);
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2CancelStep", ST_ANY)) return fmi2Error;
+    return FAIL(m, "fmi2CancelStep: fmi2DoStep is never asynchronous here, there is nothing to cancel");
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetStatus", ST_ANY)) return fmi2Error;
+    if (!value) return FAIL(m, "fmi2GetStatus: null pointer");
+    if (s == fmi2DoStepStatus) {
+        *value = m->mode == ST_STEP_FAILED ? fmi2Discard : fmi2OK;
+        return fmi2OK;
+    }
+    return FAIL(m, "fmi2GetStatus: status kind %d is not provided", (int)s);
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetRealStatus", ST_ANY)) return fmi2Error;
+    if (!value) return FAIL(m, "fmi2GetRealStatus: null pointer");
+    if (s == fmi2LastSuccessfulTime) {
+        *value = m->last_successful_time;
+        return fmi2OK;
+    }
+    return FAIL(m, "fmi2GetRealStatus: status kind %d is not a Real status", (int)s);
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    Model *m = (Model *)c;
+    (void)value;
+    if (!check_state(m, "fmi2GetIntegerStatus", ST_ANY)) return fmi2Error;
+    return FAIL(m, "fmi2GetIntegerStatus: status kind %d is not provided", (int)s);
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    Model *m = (Model *)c;
+    if (!check_state(m, "fmi2GetBooleanStatus", ST_ANY)) return fmi2Error;
+    if (!value) return FAIL(m, "fmi2GetBooleanStatus: null pointer");
+    if (s == fmi2Terminated) {
+        *value = m->terminate_requested ? fmi2True : fmi2False;
+        return fmi2OK;
+    }
+    return FAIL(m, "fmi2GetBooleanStatus: status kind %d is not a Boolean status", (int)s);
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    Model *m = (Model *)c;
+    (void)value;
+    if (!check_state(m, "fmi2GetStringStatus", ST_ANY)) return fmi2Error;
+    return FAIL(m, "fmi2GetStringStatus: status kind %d is not provided", (int)s);
+}

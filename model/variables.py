@@ -1,0 +1,126 @@
+"""Read the variable table (variables.toml), the single source of the model's variables."""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+TABLE_PATH = Path(__file__).with_name("variables.toml")
+
+SECTIONS = ("parameter", "setting", "state", "input", "output", "step")
+# Sections the reader adds: one der(NAME) row per state.
+DERIVED = ("derivative",)
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One row of the table."""
+
+    name: str
+    section: str
+    description: str
+    type: str = "Real"
+    unit: str | None = None
+    start: float | bool | None = None
+    min: float | None = None
+    max: float | None = None
+    min_exclusive: bool = False
+    max_exclusive: bool = False
+    value_reference: int = 0
+    derivative_unit: str | None = None
+    derivative_of: str | None = None
+
+    @property
+    def causality(self) -> str:
+        return {"parameter": "parameter", "setting": "parameter", "state": "local",
+                "input": "input", "output": "output", "step": "output",
+                "derivative": "local"}[self.section]
+
+    @property
+    def variability(self) -> str:
+        if self.section in ("parameter", "setting"):
+            return "fixed"
+        if self.section == "step" or self.type != "Real":
+            return "discrete"
+        return "continuous"
+
+    @property
+    def initial(self) -> str | None:
+        if self.section in ("parameter", "setting", "state"):
+            return "exact"
+        if self.section in ("output", "step", "derivative"):
+            return "calculated"
+        return None  # inputs carry a start value without an initial attribute
+
+    def check(self, value: float) -> str | None:
+        """Return why `value` is not allowed for this variable, or None if it is."""
+        if self.type == "Boolean":
+            return None
+        if not math.isfinite(value):
+            return f"{self.name} = {value} is not a finite number"
+        lo_bad = self.min is not None and (value <= self.min if self.min_exclusive else value < self.min)
+        hi_bad = self.max is not None and (value >= self.max if self.max_exclusive else value > self.max)
+        if lo_bad or hi_bad:
+            lo = "(" if self.min_exclusive else "["
+            hi = ")" if self.max_exclusive else "]"
+            return f"{self.name} = {value} is outside its valid range {lo}{self.min}, {self.max}{hi}"
+        return None
+
+
+@dataclass(frozen=True)
+class Table:
+    """All variables, in table order, with value references assigned per FMI type."""
+
+    variables: tuple[Variable, ...]
+    by_name: dict[str, Variable] = field(repr=False)
+
+    def section(self, name: str) -> list[Variable]:
+        return [v for v in self.variables if v.section == name]
+
+    def names(self, section: str) -> list[str]:
+        return [v.name for v in self.section(section)]
+
+    @property
+    def model_parameters(self) -> list[Variable]:
+        """Parameters the CasADi functions take, in order: robot parameters, then settings."""
+        return self.section("parameter") + self.section("setting")
+
+    def defaults(self, section: str) -> dict[str, float]:
+        return {v.name: v.start for v in self.section(section)}
+
+    def __getitem__(self, name: str) -> Variable:
+        try:
+            return self.by_name[name]
+        except KeyError:
+            raise KeyError(f"unknown variable {name!r}; known: {', '.join(self.by_name)}") from None
+
+
+@lru_cache(maxsize=None)
+def load(path: str | Path = TABLE_PATH) -> Table:
+    """Parse the table and assign value references (one counter per FMI type)."""
+    with open(path, "rb") as f:
+        raw = tomllib.load(f)
+    unknown = set(raw) - set(SECTIONS)
+    if unknown:
+        raise ValueError(f"{path}: unknown section(s) {sorted(unknown)}; expected {SECTIONS}")
+    counters: dict[str, int] = {}
+    rows = []
+    for section in SECTIONS:
+        for name, spec in raw.get(section, {}).items():
+            vtype = spec.get("type", "Real")
+            vr = counters.get(vtype, 0)
+            counters[vtype] = vr + 1
+            rows.append(Variable(name=name, section=section, value_reference=vr,
+                                 **{k: spec[k] for k in spec}))
+    for state in [v for v in rows if v.section == "state"]:
+        rows.append(Variable(name=f"der({state.name})", section="derivative",
+                             description=f"time derivative of {state.name}",
+                             unit=state.derivative_unit, derivative_of=state.name,
+                             value_reference=counters["Real"]))
+        counters["Real"] += 1
+    names = [v.name for v in rows]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{path}: duplicate variable names")
+    return Table(tuple(rows), {v.name: v for v in rows})

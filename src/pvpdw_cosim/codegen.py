@@ -1,0 +1,130 @@
+"""Generate the model's C code: CasADi functions plus a header written from the variable table.
+
+The hand-written FMI layer (fmu_build/fmi2_biped.c) includes `model_vars.h` and the
+CasADi header; it never names a value reference or a start value itself.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import casadi as ca
+
+from pvpdw_cosim.model import biped
+from pvpdw_cosim.model.variables import Table, load
+
+MODEL_IDENTIFIER = "pvpdw_biped"
+C_PREFIX = "pvpdw_"
+MODEL_C = "pvpdw_model.c"
+VARS_H = "model_vars.h"
+
+# kinds, in the order the C layer's enum expects them
+KINDS = ("parameter", "setting", "state", "input", "output", "step", "derivative")
+
+
+def _c_double(value: float | None) -> str:
+    if value is None:
+        return "NAN"
+    if math.isinf(value):
+        return "INFINITY" if value > 0 else "-INFINITY"
+    return repr(float(value))
+
+
+def _c_ident(name: str) -> str:
+    return name.replace("(", "_").replace(")", "")
+
+
+def generate_model_c(out_dir: Path) -> dict[str, ca.Function]:
+    """Write pvpdw_model.c/.h (all model functions in one file) into out_dir."""
+    fns = biped.functions(prefix=C_PREFIX)
+    cg = ca.CodeGenerator(MODEL_C, {"with_header": True, "casadi_real": "double"})
+    for f in fns.values():
+        cg.add(f)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cg.generate(str(out_dir) + "/")
+    return fns
+
+
+def guid(out_dir: Path, table: Table) -> str:
+    """A GUID fixed by the content of the generated model and the table."""
+    h = hashlib.sha256((out_dir / MODEL_C).read_bytes())
+    h.update(repr(table.variables).encode())
+    d = h.hexdigest()
+    return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
+
+
+def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, model_guid: str) -> None:
+    """Write model_vars.h: counts, value references, start values, ranges, names, kinds."""
+    reals = [v for v in table.variables if v.type == "Real"]
+    ints = [v for v in table.variables if v.type == "Integer"]
+    bools = [v for v in table.variables if v.type == "Boolean"]
+    reals.sort(key=lambda v: v.value_reference)
+    params = table.model_parameters
+    lines = [
+        "/* Generated from model/variables.toml by pvpdw_cosim.codegen: do not edit. */",
+        "#ifndef MODEL_VARS_H", "#define MODEL_VARS_H", "#include <math.h>", "",
+        f'#define MODEL_IDENTIFIER_STR "{MODEL_IDENTIFIER}"',
+        f'#define MODEL_GUID "{model_guid}"',
+        f"#define N_REAL {len(reals)}", f"#define N_INTEGER {len(ints)}",
+        f"#define N_BOOLEAN {len(bools)}",
+        f"#define N_STATES {len(table.section('state'))}",
+        f"#define N_INPUTS {len(table.section('input'))}",
+        f"#define N_OUTPUTS {len(table.section('output'))}",
+        f"#define N_PARAMS {len(params)}",
+        "#define N_INDICATORS 2",
+        "",
+        "enum { " + ", ".join(f"KIND_{k.upper()}" for k in KINDS) + " };",
+    ]
+    # CasADi work sizes: the maximum over all functions, so one work area serves all
+    for what in ("arg", "res", "iw", "w"):
+        size = max(getattr(f, f"sz_{what}")() for f in fns.values())
+        lines.append(f"#define SZ_{what.upper()} {max(size, 1)}")
+    lines.append("")
+    for v in reals:
+        lines.append(f"#define VR_{_c_ident(v.name)} {v.value_reference}")
+    for v in ints + bools:
+        lines.append(f"#define VR_{_c_ident(v.name)} {v.value_reference}")
+    lines.append("")
+
+    def arr(ctype: str, name: str, items: list[str]) -> None:
+        lines.append(f"static const {ctype} {name}[] = {{")
+        lines.extend(f"    {it}," for it in items)
+        lines.append("};")
+
+    index_in_kind = {}
+    for kind in KINDS:
+        for i, v in enumerate(table.section(kind)):
+            index_in_kind[v.name] = i
+    for i, v in enumerate(params):
+        index_in_kind[v.name] = i   # parameters and settings index the p vector
+    arr("char*", "REAL_NAME", [f'"{v.name}"' for v in reals])
+    arr("int", "REAL_KIND", [f"KIND_{v.section.upper()}" for v in reals])
+    arr("int", "REAL_INDEX", [str(index_in_kind[v.name]) for v in reals])
+    arr("double", "REAL_START", [_c_double(v.start) for v in reals])
+    arr("double", "REAL_MIN", [_c_double(v.min) for v in reals])
+    arr("double", "REAL_MAX", [_c_double(v.max) for v in reals])
+    arr("int", "REAL_MIN_EXCL", [str(int(v.min_exclusive)) for v in reals])
+    arr("int", "REAL_MAX_EXCL", [str(int(v.max_exclusive)) for v in reals])
+    arr("char*", "INTEGER_NAME", [f'"{v.name}"' for v in ints] or ['""'])
+    arr("char*", "BOOLEAN_NAME", [f'"{v.name}"' for v in bools] or ['""'])
+    arr("int", "BOOLEAN_START", [str(int(bool(v.start))) for v in bools] or ["0"])
+    arr("int", "BOOLEAN_PARAM_INDEX", [str(index_in_kind[v.name]) for v in bools] or ["-1"])
+    for kind, key in (("state", "STATE"), ("input", "INPUT"), ("output", "OUTPUT"),
+                      ("derivative", "DERIVATIVE")):
+        arr("int", f"{key}_VR", [str(v.value_reference) for v in table.section(kind)])
+    step_reals = [v for v in table.section("step") if v.type == "Real"]
+    lines.append(f"#define N_STEP_REAL {len(step_reals)}")
+    arr("int", "STEP_REAL_VR", [str(v.value_reference) for v in step_reals])
+    arr("int", "PARAM_VR", [str(v.value_reference) if v.type == "Real" else "-1" for v in params])
+    lines += ["", "#endif", ""]
+    (out_dir / VARS_H).write_text("\n".join(lines))
+
+
+def generate(out_dir: Path, table: Table | None = None) -> str:
+    """Generate all model C into out_dir; return the GUID."""
+    table = table or load()
+    fns = generate_model_c(out_dir)
+    model_guid = guid(out_dir, table)
+    generate_vars_h(out_dir, fns, table, model_guid)
+    return model_guid

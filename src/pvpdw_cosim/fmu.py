@@ -1,0 +1,145 @@
+"""Assemble the FMU: generated C + FMI layer -> CMake build -> zip with modelDescription.xml.
+
+The FMU is cached under a key made of everything it is built from, so a second run reuses it
+and any change to the model, the table or the FMI layer builds a new one.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from importlib import resources
+from pathlib import Path
+
+import casadi as ca
+import fmpy
+
+from pvpdw_cosim import __version__, codegen, description
+from pvpdw_cosim.model import biped
+from pvpdw_cosim.model.variables import load
+
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+LAYER_FILES = ("fmi2_biped.c", "CMakeLists.txt")
+
+
+class BuildError(RuntimeError):
+    """The FMU could not be built (missing tool, compiler error)."""
+
+
+def _package_files() -> list[Path]:
+    model = resources.files("pvpdw_cosim.model")
+    layer = resources.files("pvpdw_cosim.fmu_build")
+    here = Path(__file__).parent
+    files = [Path(str(model / n)) for n in ("variables.toml", "variables.py", "biped.py")]
+    files += [Path(str(layer / n)) for n in LAYER_FILES]
+    files += [here / n for n in ("codegen.py", "description.py", "fmu.py")]
+    return files
+
+
+def build_key() -> str:
+    """Hash of every input of the build (sources, CasADi version, package version)."""
+    h = hashlib.sha256(f"{__version__} {ca.__version__} {sys.platform}".encode())
+    for f in _package_files():
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("PVPDW_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "pvpdw-cosim")
+    return Path(root)
+
+
+def default_fmu_path() -> Path:
+    return cache_dir() / build_key() / f"{codegen.MODEL_IDENTIFIER}.fmu"
+
+
+def write_sources(dest: Path) -> str:
+    """Write a self-contained C source tree (model, FMI layer, headers, CMakeLists.txt).
+
+    Returns the GUID. The tree builds with `cmake -S dest -B build` and no Python.
+    """
+    dest.mkdir(parents=True, exist_ok=True)
+    guid = codegen.generate(dest)
+    layer = resources.files("pvpdw_cosim.fmu_build")
+    for name in LAYER_FILES:
+        (dest / name).write_bytes((layer / name).read_bytes())
+    headers = Path(fmpy.__file__).parent / "c-code"
+    for name in FMI_HEADERS:
+        shutil.copyfile(headers / name, dest / name)
+    return guid
+
+
+def source_files(tree: Path) -> list[str]:
+    """The C files another tool compiles to rebuild the FMU (listed in SourceFiles)."""
+    return ["fmi2_biped.c", codegen.MODEL_C]
+
+
+def _run(cmd: list[str], log: Path) -> None:
+    with open(log, "a") as f:
+        f.write("$ " + " ".join(cmd) + "\n")
+        f.flush()
+        r = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT)
+    if r.returncode != 0:
+        tail = log.read_text().splitlines()[-15:]
+        raise BuildError(f"{' '.join(cmd[:2])} failed (exit {r.returncode}); log {log}:\n" + "\n".join(tail))
+
+
+def compile_tree(tree: Path, build_dir: Path) -> Path:
+    """Build the shared library with CMake and the system C compiler; return its path."""
+    cmake = shutil.which("cmake")
+    if cmake is None:
+        raise BuildError("cmake was not found on PATH; install CMake (e.g. `pip install cmake`)")
+    build_dir.mkdir(parents=True, exist_ok=True)
+    log = build_dir / "build.log"
+    log.write_text("")
+    _run([cmake, "-S", str(tree), "-B", str(build_dir), "-DCMAKE_BUILD_TYPE=Release"], log)
+    _run([cmake, "--build", str(build_dir), "--config", "Release"], log)
+    name = codegen.MODEL_IDENTIFIER + fmpy.sharedLibraryExtension
+    for candidate in (build_dir / name, build_dir / "Release" / name):
+        if candidate.exists():
+            return candidate
+    raise BuildError(f"the build finished but {name} is not in {build_dir}")
+
+
+def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Path | None = None) -> Path:
+    """Build the FMU (both interfaces) and return its path.
+
+    With `with_sources` the C sources go into sources/ and are listed in
+    modelDescription.xml, so another platform can compile the FMU.
+    """
+    out = Path(out) if out else default_fmu_path()
+    work = Path(work_dir) if work_dir else out.parent / f".{out.stem}-build"
+    if work.exists():
+        shutil.rmtree(work)
+    tree = work / "sources"
+    guid = write_sources(tree)
+    lib = compile_tree(tree, work / "build")
+    table = load()
+    xml = description.model_description(
+        table, guid, biped.functions()["jacobian"],
+        source_files=source_files(tree) if with_sources else None)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", xml)
+        z.write(lib, f"binaries/{fmpy.platform}/{lib.name}")
+        if with_sources:
+            for f in sorted(tree.iterdir()):
+                if f.is_file():
+                    z.write(f, f"sources/{f.name}")
+    tmp.replace(out)  # never leave a half-written FMU under the final name
+    shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def ensure_fmu() -> Path:
+    """The cached FMU for the installed sources, built on first use."""
+    path = default_fmu_path()
+    if not path.exists():
+        build_fmu(path)
+    return path
