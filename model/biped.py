@@ -141,15 +141,17 @@ def reduced_accel(q: SX, dq: SX, u1: SX, u2: SX, P: Params) -> SX:
 def constrained_accel(th: SX, dth: SX, u1: SX, u2: SX, P: Params) -> tuple[SX, SX]:
     """The paper's 3-coordinate form (Eq. 1-9): theta'' and the BHM constraint force.
 
-    M(theta) theta'' + h = S u + J_H^T lambda_H with J_H theta'' = 0 (Eq. 5).
+    M(theta) theta'' + h = S u + J_H^T lambda_H with J_H theta'' = 0 (Eq. 5). Built on fresh
+    symbols (theta1, theta2, theta3 independent) and evaluated at the given th, dth.
     """
-    th1, th2, th3 = th[0], th[1], th[2]
+    ths, dths = SX.sym("th", 3), SX.sym("dth", 3)
+    th1, th2, th3 = ths[0], ths[1], ths[2]
     c1 = ca.vertcat(P.R * th1, P.R)
     hip = c1 + (P.l - P.R) * _e(th1)
     pos = [c1 + (P.a - P.R) * _e(th1), hip - P.b * _e(th2), hip + P.l_T * _e(th3)]
-    M3, V = _lagrangian_terms(pos, [th1, th2, th3], th, [P.m, P.m, P.m_T],
+    M3, V = _lagrangian_terms(pos, [th1, th2, th3], ths, [P.m, P.m, P.m_T],
                               [P.I, P.I, P.I_T], P)
-    h3 = _h(M3, V, th, dth)
+    h3 = _h(M3, V, ths, dths)
     S = ca.DM([[1, 0], [0, 1], [-1, -1]])
     JH = ca.DM([[1, 1, -2]])
     # Eq. 6-9: lambda_H = -X_H^-1 J_H M^-1 (S u - h),  M theta'' = Y_H (S u - h)
@@ -159,7 +161,8 @@ def constrained_accel(th: SX, dth: SX, u1: SX, u2: SX, P: Params) -> tuple[SX, S
     XH = JH @ Minv_JT
     lam = -(JH @ Minv_rhs) / XH
     ddth = Minv_rhs + Minv_JT @ lam
-    return ddth, lam
+    out = ca.substitute([ddth, lam], [ths, dths], [th, dth])
+    return out[0], out[1]
 
 
 def energy(q: SX, dq: SX, P: Params) -> SX:

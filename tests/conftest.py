@@ -17,6 +17,11 @@ REFERENCE = {
 
 
 @pytest.fixture(scope="session")
+def reference():
+    return REFERENCE
+
+
+@pytest.fixture(scope="session")
 def fmu_path():
     from pvpdw_cosim.fmu import ensure_fmu
     return ensure_fmu()

@@ -30,7 +30,7 @@ STEP_FIELDS = {
 }
 PLUS = ("theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
 STATES = ("theta1", "theta2", "dtheta1", "dtheta2")
-SERIES = ("theta1", "theta2", "dtheta1", "dtheta2", "theta3", "thetaH", "u1", "u2", "E", "power",
+SERIES = ("theta1", "theta2", "dtheta1", "dtheta2", "work", "abs_work", "theta3", "thetaH", "u1", "u2", "E", "power",
           "x_hip", "y_hip", "swing_clearance", "step_count")
 
 

@@ -1,0 +1,300 @@
+"""The FMU through fmpy: reference gait, interfaces agreeing, derivatives, state, errors."""
+from __future__ import annotations
+
+import zipfile
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Model, FMU2Slave
+
+from pvpdw_cosim.simulate import Simulator
+
+
+def impact_times(result) -> np.ndarray:
+    """Heel-strike times from a recorded fmpy result (t_impact_last where step_count changes)."""
+    sc = result["step_count"]
+    idx = np.nonzero(np.diff(sc))[0] + 1
+    return result["t_impact_last"][idx]
+
+
+def test_model_description_is_valid(fmu_path):
+    import subprocess
+    import sys
+    from fmpy.validation import validate_fmu
+    assert validate_fmu(str(fmu_path)) == []
+    out = subprocess.run([sys.executable, "-c", "import sys; from fmpy.cli import main; sys.exit(main())",
+                          "validate", str(fmu_path)], capture_output=True, text=True)
+    assert out.returncode == 0 and "No problems found" in out.stdout, out.stdout + out.stderr
+    md = fmpy.read_model_description(str(fmu_path))
+    assert md.numberOfEventIndicators == 2
+    assert md.modelExchange.providesDirectionalDerivative
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+    names = {v.name for v in md.modelVariables}
+    for n in "m m_T a b l_T I I_T R psi phi g theta1 theta2 dtheta1 dtheta2 u1_ext u2_ext pvpdw_on " \
+             "theta3 thetaH u1 u2 E power x_hip y_hip step_count alpha_last T_last dX_last dE_last " \
+             "SR_last impulse_y_last".split():
+        assert n in names, n
+    assert len(md.derivatives) == 6
+
+
+def test_only_fmi2_symbols_are_exported(fmu_path, tmp_path):
+    import subprocess
+    with zipfile.ZipFile(fmu_path) as z:
+        z.extract("binaries/linux64/pvpdw_biped.so", tmp_path)
+    out = subprocess.run(["nm", "-D", "--defined-only", str(tmp_path / "binaries/linux64/pvpdw_biped.so")],
+                         capture_output=True, text=True, check=True).stdout
+    symbols = [line.split()[-1] for line in out.splitlines() if line.split()[1] in "TtDdBb"]
+    assert symbols and all(s.startswith("fmi2") for s in symbols), symbols
+
+
+def test_one_step_returns_to_the_reference_fixed_point(sim, reference):
+    run = sim.run_steps(1, state=reference["state_plus"], tol=1e-12)
+    s = run.steps[0]
+    assert np.max(np.abs(np.array(s["state_plus"]) - reference["state_plus"])) < 1e-6
+    assert s["T"] == pytest.approx(reference["T"], abs=1e-8)
+    assert s["alpha"] == pytest.approx(reference["alpha"], abs=1e-8)
+    assert s["SR"] == pytest.approx(reference["SR"], abs=1e-9)
+    assert s["dX"] == pytest.approx(reference["dX"], abs=1e-9)
+    assert s["v"] == pytest.approx(reference["v"], abs=1e-9)
+    assert s["impulse_y"] == pytest.approx(reference["impulse_y"], abs=0.005)
+    assert s["liftoff_speed"] == pytest.approx(reference["liftoff_speed"], abs=0.0005)
+
+
+def test_the_fixed_point_is_left_but_the_biped_keeps_walking(sim, reference):
+    """The 1-period gait is a flip-unstable fixed point: the deviation grows, no fall follows."""
+    run = sim.run_steps(120, state=reference["state_plus"], tol=1e-10)
+    assert not run.fell and len(run.steps) == 120
+    alphas = run.column("alpha")
+    dev = np.abs(alphas - reference["alpha"])
+    assert dev[-1] > 1e-3 > 1e-6 > dev[0]
+    # it alternates (a flip): consecutive deviations have opposite signs near the end
+    d = alphas[-10:] - reference["alpha"]
+    assert np.all(d[:-1] * d[1:] < 0)
+
+
+def test_restored_energy_equals_virtual_slope_work(sim):
+    """Eq. 21: dE = M g tan(phi) dX per step, also off the fixed point and for other R, l_T."""
+    for params in ({}, {"l_T": 0.25, "R": 0.35}, {"phi": 0.015}):
+        run = sim.run_steps(6, params=params)
+        assert len(run.steps) == 6, (params, run.reason)
+        phi = params.get("phi", 0.01)
+        for s in run.steps:
+            assert s["dE"] == pytest.approx(20 * 9.81 * np.tan(phi) * s["dX"], rel=1e-8)
+            assert s["SR"] >= np.tan(phi) - 1e-12
+
+
+def test_energy_balance_in_the_fmu_series(sim):
+    """Over stance phases E(t) - E(step start) equals the integrated input power (state `work`)."""
+    for phi in (0.0, 0.01):
+        run = sim.run(t_end=1.2, params={"phi": phi}, series_dt=0.01, tol=1e-12)
+        s = run.series
+        assert np.all(s["step_count"] == 0)
+        err = np.abs(s["E"] - s["E"][0] - s["work"])
+        assert err.max() < 1e-9 * abs(s["E"][0])
+        if phi == 0:
+            assert np.abs(s["work"]).max() == 0
+
+
+@pytest.mark.parametrize("dt", [1e-3, 0.25])
+def test_heel_strike_times_do_not_depend_on_interface_or_step(fmu_path, dt):
+    kw = dict(stop_time=13.0, output=["step_count", "t_impact_last"], start_values={"tol": 1e-10})
+    cs = fmpy.simulate_fmu(str(fmu_path), fmi_type="CoSimulation", output_interval=dt, **kw)
+    me = fmpy.simulate_fmu(str(fmu_path), fmi_type="ModelExchange", relative_tolerance=1e-11,
+                           output_interval=0.01, **kw)
+    t_cs, t_me = impact_times(cs), impact_times(me)
+    assert len(t_cs) == len(t_me) == 10
+    assert np.max(np.abs(t_cs - t_me)) < 1e-6
+    ref = Simulator(fmu_path).run_steps(10, tol=1e-10)
+    assert np.max(np.abs(ref.column("t_impact") - t_cs)) < 1e-12   # bit-level: dense output
+
+
+def _instance(fmu_path, cls, tmp_path_factory, messages):
+    from ctypes import byref
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, calloc, free)
+    from fmpy.logging import addLoggerProxy
+    md = fmpy.read_model_description(str(fmu_path))
+    unzip = fmpy.extract(str(fmu_path), str(tmp_path_factory.mktemp("fmu")))
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append((status, msg.decode())))
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(cb))
+    fmu = cls(guid=md.guid, unzipDirectory=unzip, modelIdentifier="pvpdw_biped", instanceName="t")
+    fmu.instantiate(callbacks=cb)
+    fmu._keep = cb
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    return fmu, vr
+
+
+def _c(x):
+    from ctypes import c_double
+    return (c_double * len(x))(*x)
+
+
+def test_directional_derivatives_match_finite_differences(fmu_path, tmp_path_factory):
+    msgs: list = []
+    fmu, vr = _instance(fmu_path, FMU2Model, tmp_path_factory, msgs)
+    fmu.setupExperiment(startTime=0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.newDiscreteStates()
+    fmu.enterContinuousTimeMode()
+    states = ["theta1", "theta2", "dtheta1", "dtheta2", "work", "abs_work"]
+    ders = [f"der({s})" for s in states]
+    outs = ["E", "power", "x_hip", "y_hip", "u1", "thetaH"]
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x = np.r_[rng.uniform(-0.3, 0.3, 2), rng.uniform(-1, 1, 2), 0.1, 0.2]
+        fmu.setContinuousStates(_c(x), 6)
+        for k, known in enumerate(states[:4] + ["u1_ext"]):
+            seed = [1.0]
+            J = fmu.getDirectionalDerivative([vr[n] for n in ders + outs], [vr[known]], seed)
+            h = 1e-6
+            def values(xx, u=0.0):
+                fmu.setContinuousStates(_c(xx), 6)
+                fmu.setReal([vr["u1_ext"]], [u])
+                return np.array(fmu.getReal([vr[n] for n in ders + outs]))
+            if known == "u1_ext":
+                fd = (values(x, h) - values(x, -h)) / (2 * h)
+            else:
+                e = np.zeros(6)
+                e[k] = h
+                fd = (values(x + e) - values(x - e)) / (2 * h)
+            values(x)
+            assert np.allclose(J, fd, rtol=1e-6, atol=1e-6), (known, J, fd)
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+def test_get_set_and_serialized_state_restore_a_run_bit_for_bit(fmu_path, tmp_path_factory):
+    msgs: list = []
+    fmu, vr = _instance(fmu_path, FMU2Slave, tmp_path_factory, msgs)
+    fmu.setupExperiment(startTime=0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    watch = [vr[n] for n in ("theta1", "theta2", "dtheta1", "dtheta2", "E", "t_impact_last", "alpha_last")]
+    t = 0.0
+    for _ in range(37):
+        fmu.doStep(t, 0.1)
+        t += 0.1
+    state = fmu.getFMUstate()
+    blob = fmu.serializeFMUstate(state)
+
+    def go(t):
+        rows = []
+        for _ in range(60):
+            fmu.doStep(t, 0.1)
+            t += 0.1
+            rows.append(fmu.getReal(watch))
+        return np.array(rows)
+
+    a = go(t)
+    fmu.setFMUstate(state)
+    b = go(t)
+    restored = fmu.deSerializeFMUstate(blob)
+    fmu.setFMUstate(restored)
+    c = go(t)
+    assert np.array_equal(a, b, equal_nan=True) and np.array_equal(a, c, equal_nan=True)
+    assert fmu.getInteger([vr["step_count"]])[0] >= 6
+    # a corrupted blob is refused with a message, not loaded
+    bad = bytearray(blob)
+    bad[0] ^= 0xFF
+    with pytest.raises(FMICallException):
+        fmu.deSerializeFMUstate(bytes(bad))
+    assert any("not a state of this FMU" in m for _, m in msgs)
+    fmu.freeFMUstate(state)
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+@pytest.mark.parametrize("name,value,needle", [
+    ("m", float("nan"), "not a finite number"),
+    ("m", -1.0, "outside its valid range"),
+    ("a", 0.0, "outside its valid range"),
+    ("R", 0.0, "outside its valid range"),
+    ("g", float("inf"), "not a finite number"),
+    ("tol", 0.5, "outside its valid range"),
+])
+def test_bad_parameters_are_refused_with_a_message(fmu_path, tmp_path_factory, name, value, needle):
+    msgs: list = []
+    fmu, vr = _instance(fmu_path, FMU2Slave, tmp_path_factory, msgs)
+    with pytest.raises(FMICallException) as e:
+        fmu.setReal([vr[name]], [value])
+    assert e.value.status == 3  # fmi2Error
+    assert any(needle in m and name in m for _, m in msgs), msgs
+    fmu.freeInstance()
+
+
+def test_inconsistent_parameters_wrong_order_and_nan_inputs(fmu_path, tmp_path_factory):
+    msgs: list = []
+    fmu, vr = _instance(fmu_path, FMU2Slave, tmp_path_factory, msgs)
+    with pytest.raises(FMICallException):               # doStep before initialization
+        fmu.doStep(0.0, 0.1)
+    assert "fmi2DoStep: not allowed" in msgs[-1][1]
+    fmu.setReal([vr["R"]], [1.5])                        # each valid alone, R >= a + b together
+    fmu.setupExperiment(startTime=0)
+    fmu.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        fmu.exitInitializationMode()
+    assert "must be smaller than the leg length" in msgs[-1][1]
+    fmu.setReal([vr["R"]], [0.3])
+    fmu.exitInitializationMode()
+    with pytest.raises(FMICallException):               # parameters are fixed after init
+        fmu.setReal([vr["m"]], [6.0])
+    assert "before initialization ends" in msgs[-1][1]
+    with pytest.raises(FMICallException):
+        fmu.setReal([vr["u1_ext"]], [float("nan")])
+    assert "u1_ext" in msgs[-1][1] and "not a finite number" in msgs[-1][1]
+    with pytest.raises(FMICallException):
+        fmu.setReal([9999], [1.0])
+    assert "unknown value reference 9999" in msgs[-1][1]
+    with pytest.raises(FMICallException):
+        fmu.doStep(5.0, 0.1)                             # not the FMU's current time
+    with pytest.raises(FMICallException):
+        fmu.doStep(0.0, -0.1)
+    fmu.doStep(0.0, 0.5)                                 # still usable after refused calls
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+def test_a_fall_ends_the_run_with_discard_and_a_reason(fmu_path, tmp_path_factory):
+    msgs: list = []
+    fmu, vr = _instance(fmu_path, FMU2Slave, tmp_path_factory, msgs)
+    fmu.setReal([vr["dtheta1"], vr["dtheta2"]], [0.1, 0.1])   # too slow to pass mid-stance
+    fmu.setupExperiment(startTime=0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    with pytest.raises(FMICallException) as e:
+        t = 0.0
+        while t < 20:
+            fmu.doStep(t, 0.5)
+            t += 0.5
+    assert e.value.status == 2  # fmi2Discard
+    t_fall = fmu.getRealStatus(2)
+    assert 0 < t_fall < 20
+    assert fmu.getBooleanStatus(3)   # fmi2Terminated
+    assert any("fell" in m and f"t = {t_fall:.6}"[:10] in m for _, m in msgs), msgs
+    with pytest.raises(FMICallException):
+        fmu.doStep(t_fall, 0.5)
+    fmu.freeInstance()
+
+
+def test_start_state_and_parameters_reach_the_model(sim):
+    """Settable start values: a different post-impact state and l_T give a different gait."""
+    base = sim.run_steps(2)
+    other = sim.run_steps(2, params={"l_T": 0.28})
+    assert not base.fell and not other.fell
+    assert abs(base.steps[0]["T"] - other.steps[0]["T"]) > 1e-4
+
+
+def test_external_torque_drives_the_robot_with_the_law_off(sim, reference):
+    """pvpdw_on = false with u1_ext equal to the law's mean torque still restores energy."""
+    M, g, phi = 20.0, 9.81, 0.01
+    u = M * g * np.tan(phi) * 1.0
+    run = sim.run_steps(3, state=reference["state_plus"], params={"pvpdw_on": False}, u_ext=(u, 0.0))
+    assert len(run.steps) == 3 and not run.fell
+    off = sim.run(t_end=3, state=reference["state_plus"], params={"pvpdw_on": False, "phi": 0.0})
+    assert all(abs(s["dE"]) < 1e-12 for s in off.steps)   # nothing drives it: no input work
