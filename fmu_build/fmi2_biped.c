@@ -125,7 +125,6 @@ static void ode(Model *m, const double *x, double *xdot) {
     m->arg[0] = x; m->arg[1] = u; m->arg[2] = p;
     m->res[0] = xdot;
     pvpdw_ode(m->arg, m->res, m->iw, m->w, 0);
-    m->ig.n_rhs++;
 }
 
 static void indicators(Model *m, const double *x, double *z) {
@@ -298,6 +297,7 @@ static void ig_restart(Model *m) {
     ig->t = m->time;
     get_x(m, ig->x);
     ode(m, ig->x, ig->f);
+    ig->n_rhs++;
     if (!(ig->h > 0)) ig->h = 1e-3;
     ig->valid = 1;
     ig->have_seg = 0;
@@ -369,6 +369,7 @@ static int ig_step(Model *m, char *reason, size_t n) {
         for (i = 0; i < NX; i++)
             x1[i] = x[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
         ode(m, x1, k7);
+        ig->n_rhs += 6;
         for (i = 0; i < NX; i++) {
             double e = h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
             double sc = tol + tol * fmax(fabs(x[i]), fabs(x1[i]));
@@ -399,6 +400,15 @@ static int ig_step(Model *m, char *reason, size_t n) {
         }
         ig->n_rejected++;
         ig->h = h * fmax(0.1, 0.9 * pow(err, -0.2));
+        {
+            /* |input power| has a kink where theta_H' changes sign (swing-leg retraction):
+             * end the next try just past it rather than shrinking the step blindly. */
+            const double k0 = x[2] - x[3], kend = x1[2] - x1[3];
+            if (k0 * kend < 0) {
+                const double frac = k0 / (k0 - kend);
+                ig->h = fmax(ig->h, h * fmin(0.9, frac * 1.001 + 1e-12));
+            }
+        }
         if (ig->h < 1e-14 * fmax(1.0, fabs(ig->t))) {
             snprintf(reason, n, "step size underflow at t = %.12g s (the motion is singular or not finite)", ig->t);
             return -1;
@@ -445,6 +455,15 @@ static fmi2Status step_failure(Model *m, double t, const double *x, const char *
     return fmi2Discard;
 }
 
+static fmi2Integer clamp_count(long n) { return n > 2147483647L ? 2147483647 : (fmi2Integer)n; }
+
+/* Publish the solver counters as the diagnostic outputs. */
+static void update_counters(Model *m) {
+    m->iv[VR_rhs_evaluations] = clamp_count(m->ig.n_rhs);
+    m->iv[VR_solver_steps] = clamp_count(m->ig.n_steps);
+    m->iv[VR_rejected_steps] = clamp_count(m->ig.n_rejected);
+}
+
 /* Advance the co-simulation to `target`; the visible state is read off the dense output. */
 static fmi2Status cs_advance(Model *m, double target) {
     Integrator *ig = &m->ig;
@@ -464,6 +483,7 @@ static fmi2Status cs_advance(Model *m, double target) {
             ig->t = ig->t_ev;
             memcpy(ig->x, x, sizeof x);
             ode(m, ig->x, ig->f);
+            ig->n_rhs++;
             ig->pending = 0;
             ig->have_seg = 0;
             continue;
@@ -673,7 +693,10 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
         int kind;
         if (!vr_ok(m, "fmi2SetReal", vr[i], N_REAL)) return fmi2Error;
         kind = REAL_KIND[vr[i]];
-        if (kind == KIND_PARAMETER || kind == KIND_SETTING || kind == KIND_STATE) {
+        if (kind == KIND_STATE && m->type == fmi2ModelExchange && (m->mode & (ST_EVENT | ST_CONT))) {
+            /* accepted as fmi2SetContinuousStates would be: CasADi's FMU import (DaeBuilder)
+             * evaluates the right-hand side by setting the states with fmi2SetReal */
+        } else if (kind == KIND_PARAMETER || kind == KIND_SETTING || kind == KIND_STATE) {
             if (!(m->mode & (ST_INSTANTIATED | ST_INIT)))
                 return FAIL(m, "fmi2SetReal: %s can only be set before initialization ends", REAL_NAME[vr[i]]);
         } else if (kind != KIND_INPUT) {
@@ -980,7 +1003,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real tc, fmi2Real h, fmi2Boolean noSe
     if (fabs(tc - m->time) > 1e-9 * fmax(1.0, fabs(m->time)))
         return FAIL(m, "fmi2DoStep: currentCommunicationPoint %.17g differs from the FMU's time %.17g", tc, m->time);
     if (h == 0) return fmi2OK;
-    return cs_advance(m, m->time + h);
+    {
+        fmi2Status status = cs_advance(m, m->time + h);
+        update_counters(m);
+        return status;
+    }
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {

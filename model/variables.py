@@ -9,7 +9,7 @@ from pathlib import Path
 
 TABLE_PATH = Path(__file__).with_name("variables.toml")
 
-SECTIONS = ("parameter", "setting", "state", "input", "output", "step")
+SECTIONS = ("parameter", "setting", "state", "input", "output", "step", "diagnostic")
 # Sections the reader adds: one der(NAME) row per state.
 DERIVED = ("derivative",)
 
@@ -36,13 +36,13 @@ class Variable:
     def causality(self) -> str:
         return {"parameter": "parameter", "setting": "parameter", "state": "local",
                 "input": "input", "output": "output", "step": "output",
-                "derivative": "local"}[self.section]
+                "diagnostic": "output", "derivative": "local"}[self.section]
 
     @property
     def variability(self) -> str:
         if self.section in ("parameter", "setting"):
             return "fixed"
-        if self.section == "step" or self.type != "Real":
+        if self.section in ("step", "diagnostic") or self.type != "Real":
             return "discrete"
         return "continuous"
 
@@ -50,7 +50,7 @@ class Variable:
     def initial(self) -> str | None:
         if self.section in ("parameter", "setting", "state"):
             return "exact"
-        if self.section in ("output", "step", "derivative"):
+        if self.section in ("output", "step", "diagnostic", "derivative"):
             return "calculated"
         return None  # inputs carry a start value without an initial attribute
 

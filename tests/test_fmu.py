@@ -298,3 +298,15 @@ def test_external_torque_drives_the_robot_with_the_law_off(sim, reference):
     assert len(run.steps) == 3 and not run.fell
     off = sim.run(t_end=3, state=reference["state_plus"], params={"pvpdw_on": False, "phi": 0.0})
     assert all(abs(s["dE"]) < 1e-12 for s in off.steps)   # nothing drives it: no input work
+
+
+def test_solver_counters_are_published(sim):
+    """The diagnostic outputs count the co-simulation solver's work; tighter tol costs more."""
+    counts = []
+    for tol in (1e-6, 1e-10):
+        sim.run_steps(3, tol=tol)
+        n_rhs, n_ok, n_rej = sim.fmu.getInteger([sim.vr[n] for n in
+                                                 ("rhs_evaluations", "solver_steps", "rejected_steps")])
+        assert n_rhs == 6 * (n_ok + n_rej) + 1 + 3    # 6 stages a try, FSAL, one restart per impact
+        counts.append(n_rhs)
+    assert counts[1] > 2 * counts[0]

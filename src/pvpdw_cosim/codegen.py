@@ -20,7 +20,7 @@ MODEL_C = "pvpdw_model.c"
 VARS_H = "model_vars.h"
 
 # kinds, in the order the C layer's enum expects them
-KINDS = ("parameter", "setting", "state", "input", "output", "step", "derivative")
+KINDS = ("parameter", "setting", "state", "input", "output", "step", "diagnostic", "derivative")
 
 
 def _c_double(value: float | None) -> str:
