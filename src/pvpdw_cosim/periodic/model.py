@@ -1,0 +1,59 @@
+"""Numeric access to biped.py's CasADi functions, built once per process.
+
+The periodic-gait code never re-derives the equations: it calls `biped.functions()` (the same
+Functions the FMU is generated from) and a few helpers defined on top of them here.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from pvpdw_cosim.model import biped
+from pvpdw_cosim.model.variables import load
+
+N_MECH = 4   # theta1, theta2, dtheta1, dtheta2
+N_STATE = len(load().section("state"))   # + work, abs_work
+N_INPUT = len(load().section("input"))
+
+
+@lru_cache(maxsize=None)
+def functions() -> dict[str, ca.Function]:
+    """biped.functions(), cached: ode, indicators, impact, descriptors, ..."""
+    return biped.functions()
+
+
+def section_embedding() -> np.ndarray:
+    """S (4x3): mechanical state on the section from y = (theta1, dtheta1, dtheta2), theta2 = -theta1."""
+    return np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
+
+
+def section_coordinates(x: np.ndarray) -> np.ndarray:
+    """y = (theta1, dtheta1, dtheta2) of a mechanical state on the section."""
+    return np.asarray(x, float)[[0, 2, 3]]
+
+
+def impact(x_minus: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray | float]:
+    """Heel strike at the pre-impact mechanical state: post-impact state and impulse data."""
+    x6 = np.zeros(N_STATE)
+    x6[:N_MECH] = x_minus[:N_MECH]
+    out = functions()["impact"](x=x6, p=p)
+    lam = np.asarray(out["impulse"]).ravel()
+    return {"x_plus": np.asarray(out["x_plus"]).ravel()[:N_MECH], "impulse_x": float(lam[0]),
+            "impulse_y": float(lam[1]), "liftoff_speed": float(out["liftoff_speed"]),
+            "E_loss": float(out["E_loss"])}
+
+
+def descriptors(alpha_prev: float, alpha: float, T: float, work: float, abs_work: float,
+                p: np.ndarray) -> dict[str, float]:
+    """Per-step descriptors (dX, v, dE, SR) from biped.descriptors."""
+    out = functions()["descriptors"](alpha_prev=alpha_prev, alpha=alpha, T=T, work=work,
+                                     abs_work=abs_work, p=p)
+    return {k: float(out[k]) for k in ("dX", "v", "dE", "SR")}
+
+
+def total_mass_g(p: np.ndarray) -> float:
+    """M g, for the cycle specific resistance."""
+    P = dict(zip([v.name for v in load().model_parameters], p))
+    return (2 * P["m"] + P["m_T"]) * P["g"]
