@@ -1,0 +1,272 @@
+"""k-period gaits: initial guesses, the solve, and the solution's descriptors and stability."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from functools import cached_property, lru_cache
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import brentq
+
+from pvpdw_cosim.model import biped
+from pvpdw_cosim.model.variables import load
+
+from . import model, simulation, stability
+from .collocation import NX, PeriodicBVP, Scheme, StepLayout, StepModel
+from .params import parameter_vector
+
+# margins that must stay positive for a physical gait (located on a branch when they vanish)
+MARGINS = ("impulse_y", "liftoff_speed", "strike_rate", "theta_H")
+
+
+class GaitNotFound(RuntimeError):
+    """The BVP solver did not converge to a gait."""
+
+
+@lru_cache(maxsize=None)
+def periodic_bvp(k: int, scheme: Scheme = Scheme(), codegen: bool = False) -> PeriodicBVP:
+    """The k-period BVP, built once per process."""
+    return PeriodicBVP(k, scheme, codegen)
+
+
+@lru_cache(maxsize=None)
+def _powers() -> ca.Function:
+    """(x, p) -> (p1, p2): the joint powers of biped's control law, for the |p| quadrature."""
+    x, u, p, P = biped.symbols()
+    p1, p2 = biped.joint_power(x[2:4], *biped.control(x[0:2], ca.DM.zeros(u.shape), P))
+    return ca.Function("powers", [x, p], [ca.vertcat(p1, p2)])
+
+
+def abs_work(layout: StepLayout, w: np.ndarray, p: np.ndarray, gauss: int = 8) -> float:
+    """Integral of |p1| + |p2| over the step, on the collocation polynomials.
+
+    Each element's interval is split where a joint power changes sign, so the quadrature
+    sees only smooth pieces and keeps the collocation's accuracy (Eq. 26 has kinks there).
+    """
+    sch = layout.scheme
+    N, d = sch.elements, sch.degree
+    u = layout.unpack(w)
+    starts = np.column_stack([layout.start_state(u["y0"]), u["Xb"][:, :-1]])
+    powers = _powers()
+
+    def full(X: np.ndarray) -> np.ndarray:
+        return np.vstack([X, np.zeros((model.N_STATE - NX, X.shape[1]))])
+
+    def pw(Xe: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return np.asarray(powers(full(Xe @ sch.basis(s)), p))
+
+    gx, gw = np.polynomial.legendre.leggauss(gauss)
+    gx, gw = (gx + 1) / 2, gw / 2
+    probe = np.linspace(0.0, 1.0, 2 * d + 2)
+    total = 0.0
+    for i in range(N):
+        Xe = np.column_stack([starts[:, i], u["Xc"][:, i * d:(i + 1) * d]])
+        vals = pw(Xe, probe)
+        cuts = [0.0, 1.0]
+        for m in range(vals.shape[0]):
+            for a, b in zip(range(len(probe) - 1), range(1, len(probe))):
+                if vals[m, a] * vals[m, b] < 0:
+                    cuts.append(brentq(lambda s: float(pw(Xe, np.array([s]))[m, 0]),
+                                       probe[a], probe[b], xtol=1e-15))
+        cuts = np.unique(cuts)
+        s = (cuts[:-1, None] + np.diff(cuts)[:, None] * gx[None, :]).ravel()
+        wts = (np.diff(cuts)[:, None] * gw[None, :]).ravel()
+        total += float(np.sum(wts * np.abs(pw(Xe, s)).sum(axis=0)))
+    return total * u["T"] / N
+
+
+def _early_strike(X: np.ndarray) -> bool:
+    """Does the swing foot strike before the end: theta1 + theta2 rising through zero with
+    theta_H > 0 between two nodes before the last (which is on the guard)?"""
+    total = X[0] + X[1]
+    rise = np.nonzero((total[:-2] < 0) & (total[1:-1] >= 0))[0] + 1
+    return bool(np.any(X[0, rise] - X[1, rise] > 0))
+
+
+class PeriodicGait:
+    """A solved k-period gait: per-step records, cycle descriptors, multipliers, validity."""
+
+    def __init__(self, k: int, p: np.ndarray, W: np.ndarray, step: StepModel, info: dict):
+        self.k, self.p, self.W, self.step, self.info = k, np.asarray(p, float), np.asarray(W, float), step, info
+
+    def step_w(self, j: int) -> np.ndarray:
+        n = self.step.layout.size
+        return self.W[(j % self.k) * n:((j % self.k) + 1) * n]
+
+    @cached_property
+    def steps(self) -> list[dict]:
+        """Per-step records (keys as the simulator's: T alpha_prev alpha dX v dE SR ...)."""
+        lay, ind = self.step.layout, model.functions()["indicators"]
+        recs = []
+        for j in range(self.k):
+            w = self.step_w(j)
+            u = lay.unpack(w)
+            x_end = u["Xb"][:, -1]
+            Wabs = abs_work(lay, w, self.p)
+            imp = model.impact(x_end, self.p)
+            alpha_prev, alpha = -float(u["y0"][0]), float(x_end[0])
+            _, X = lay.nodes(w)
+            z = np.asarray(ind(np.vstack([X, np.zeros((1, X.shape[1]))]), self.p))
+            recs.append({
+                "alpha_prev": alpha_prev, "alpha": alpha, "T": u["T"],
+                **model.descriptors(alpha_prev, alpha, u["T"], x_end[4], Wabs, self.p),
+                "abs_work": Wabs, "impulse_x": imp["impulse_x"], "impulse_y": imp["impulse_y"],
+                "liftoff_speed": imp["liftoff_speed"], "E_loss": imp["E_loss"],
+                "strike_rate": float(x_end[2] + x_end[3]), "theta_H": float(x_end[0] - x_end[1]),
+                "early_strike": _early_strike(X),
+                "fall": bool(np.any(z[1] <= 0)),
+                "state_minus": tuple(float(v) for v in x_end[:model.N_MECH]),
+                "state_plus": tuple(float(v) for v in imp["x_plus"]),
+            })
+        return recs
+
+    @property
+    def state_plus(self) -> np.ndarray:
+        """Mechanical state just after the impact that starts step 0."""
+        return model.section_embedding() @ self.step.layout.unpack(self.step_w(0))["y0"]
+
+    @property
+    def alphas(self) -> list[float]:
+        return [s["alpha"] for s in self.steps]
+
+    @property
+    def period(self) -> float:
+        return float(sum(s["T"] for s in self.steps))
+
+    @property
+    def cycle_v(self) -> float:
+        """Total travel over total time."""
+        return float(sum(s["dX"] for s in self.steps) / self.period)
+
+    @property
+    def cycle_SR(self) -> float:
+        """Total absolute work over (M g total travel)."""
+        return float(sum(s["abs_work"] for s in self.steps)
+                     / (model.total_mass_g(self.p) * sum(s["dX"] for s in self.steps)))
+
+    @cached_property
+    def sensitivities(self) -> list[stability.StepSensitivity]:
+        return stability.cycle_sensitivities(self.step, self.W, self.k, self.p)
+
+    @cached_property
+    def monodromy(self) -> np.ndarray:
+        return stability.monodromy(self.sensitivities)
+
+    @cached_property
+    def multipliers(self) -> np.ndarray:
+        return stability.multipliers(self.monodromy)
+
+    @property
+    def stable(self) -> bool:
+        return stability.is_stable(self.multipliers)
+
+    @property
+    def margins(self) -> dict[str, float]:
+        """Smallest value over the steps of each quantity that must stay positive."""
+        return {m: min(s[m] for s in self.steps) for m in MARGINS}
+
+    @property
+    def valid(self) -> bool:
+        """Physical: positive margins, no earlier guard crossing, no fall."""
+        return (all(v > 0 for v in self.margins.values())
+                and not any(s["early_strike"] or s["fall"] for s in self.steps))
+
+    def residual_norm(self) -> float:
+        bvp = periodic_bvp(self.k, self.step.scheme, self.step.codegen)
+        return float(np.max(np.abs(np.asarray(bvp.residual(self.W, self.p)))))
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary."""
+        names = [v.name for v in load().model_parameters]
+        keys = ("T", "alpha_prev", "alpha", "dX", "v", "dE", "abs_work", "SR", "impulse_x",
+                "impulse_y", "liftoff_speed", "E_loss", "state_plus")
+        return {
+            "period": self.k, "params": dict(zip(names, map(float, self.p))),
+            "state_plus": [float(v) for v in self.state_plus],
+            "steps": [{k: s[k] for k in keys} for s in self.steps],
+            "cycle_T": self.period, "cycle_v": self.cycle_v, "cycle_SR": self.cycle_SR,
+            "multipliers": [[float(m.real), float(m.imag)] for m in self.multipliers],
+            "stable": self.stable, "valid": self.valid, "margins": self.margins,
+            "solver": self.info,
+        }
+
+
+# ---------------------------------------------------------------------------- guesses
+def default_start() -> np.ndarray:
+    """The table's start state (a post-impact state from which Table I walks)."""
+    return np.array([load()[n].start for n in load().names("state")[:model.N_MECH]], float)
+
+
+def simulation_guess(k: int, p: np.ndarray, layout: StepLayout, x_start: np.ndarray | None = None,
+                     n_steps: int | None = None, rtol: float = 1e-8) -> np.ndarray:
+    """W from a short simulation: the k consecutive steps that come closest to closing."""
+    n_steps = n_steps or 4 * k + 8
+    x = default_start() if x_start is None else np.asarray(x_start, float)
+    run = simulation.simulate(x, p, n_steps, rtol=rtol, atol=rtol)
+    steps = run.steps
+    if len(steps) < k + 1:
+        raise GaitNotFound(f"simulation for the initial guess ended after {len(steps)} step(s): "
+                           f"{run.reason}")
+    ys = [model.section_coordinates(x)] + [model.section_coordinates(np.array(s.record["state_plus"]))
+                                          for s in steps]
+    best = min(range(len(steps) - k + 1), key=lambda i: np.linalg.norm(ys[i + k] - ys[i]))
+    return np.concatenate([layout.from_path(ys[i], steps[i].record["T"], steps[i].path)
+                           for i in range(best, best + k)])
+
+
+def doubled_guess(gait: PeriodicGait, eps: float = 1e-3) -> np.ndarray:
+    """W for the 2k-period gait: the k-period solution twice, +-eps along the -1 eigenvector."""
+    dys = stability.critical_directions(gait.sensitivities, -1.0)
+    parts = [gait.step_w(j) + sign * eps * (gait.sensitivities[j].dw @ dys[j])
+             for sign in (1.0, -1.0) for j in range(gait.k)]
+    return np.concatenate(parts)
+
+
+def solve_gait(k: int, p: np.ndarray, W0: np.ndarray, scheme: Scheme = Scheme(),
+               codegen: bool = False) -> PeriodicGait:
+    """Solve the k-period BVP from W0; GaitNotFound if the solver fails."""
+    bvp = periodic_bvp(k, scheme, codegen)
+    W, info = bvp.solve(W0, p)
+    if not info["success"]:
+        raise GaitNotFound(f"no {k}-period gait found from the initial guess ({info['solver']} "
+                           f"failed after {info['iterations']} iterations)")
+    return PeriodicGait(k, p, W, bvp.step, info)
+
+
+def minimal_period(gait: PeriodicGait, tol: float = 1e-7) -> int:
+    """The smallest m dividing k with y0[j + m] = y0[j] for all steps (k if none)."""
+    ys = [gait.step.layout.unpack(gait.step_w(j))["y0"] for j in range(gait.k)]
+    for m in range(1, gait.k):
+        if gait.k % m == 0 and all(np.max(np.abs(ys[j] - ys[(j + m) % gait.k])) < tol
+                                   for j in range(gait.k)):
+            return m
+    return gait.k
+
+
+def find_gait(k: int = 1, params: Mapping[str, float] | None = None, *, p: np.ndarray | None = None,
+              guess: np.ndarray | None = None, x_start: np.ndarray | None = None,
+              scheme: Scheme = Scheme(), codegen: bool = False) -> PeriodicGait:
+    """The k-period gait for the given parameters, from `guess` or a short simulation.
+
+    Without a guess: simulate from x_start (default: the table's start state) and take the k
+    steps closest to closing. If that converges to a gait of a shorter period (a 1-period
+    gait repeated), simulate again from it, perturbed along its most unstable direction,
+    long enough to leave it for a stable k-period gait. Unstable k-period gaits need a
+    guess, e.g. from continuation.switch_branch.
+    """
+    if k < 1:
+        raise ValueError(f"period must be a positive integer, got {k}")
+    p = parameter_vector(params) if p is None else np.asarray(p, float)
+    layout = periodic_bvp(k, scheme, codegen).step.layout
+    if guess is not None:
+        return solve_gait(k, p, guess, scheme, codegen)
+    gait = solve_gait(k, p, simulation_guess(k, p, layout, x_start), scheme, codegen)
+    if minimal_period(gait) == k:
+        return gait
+    dy = stability.critical_directions(gait.sensitivities, float(gait.multipliers[0].real))[0]
+    x1 = gait.state_plus + 1e-3 * (model.section_embedding() @ dy)
+    gait = solve_gait(k, p, simulation_guess(k, p, layout, x1, n_steps=8 * k + 24), scheme, codegen)
+    if minimal_period(gait) < k:
+        raise GaitNotFound(f"only a {minimal_period(gait)}-period gait found; a {k}-period one "
+                           f"needs a guess from continuation (branch switching)")
+    return gait
