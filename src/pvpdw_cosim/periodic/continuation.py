@@ -1,0 +1,453 @@
+"""Pseudo-arclength continuation of k-period gaits in one model parameter.
+
+The unknowns are z = (W, lam): the k-period BVP's W (collocation.py) and the parameter. A
+step predicts along the unit tangent t and corrects with Newton on
+    G(W, lam) = 0,   <t, z - z_pred> = 0,
+one CasADi rootfinder built once per (parameter, k). The inner product weighs only the
+post-impact states, step durations and lam, so the step length means the same for any mesh.
+The tangent comes from the bordered Jacobian [G_z; t_prev], which stays regular at folds.
+
+Along the branch the test functions of stability.test_functions and the physical margins of
+gait.MARGINS are watched; a sign change between two points is located to `tol` in lam by an
+Illinois (safeguarded secant) iteration on the arclength from the earlier point. At a period
+doubling the branch of twice the period is entered along the -1 eigenvector (switch_branch).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import params as parameters
+from . import stability
+from .collocation import NY, Scheme, periodic_residual, step_model
+from .gait import GaitNotFound, PeriodicGait, find_gait, minimal_period, solve_gait
+from .progress import Progress
+
+TESTS = ("PD", "fold", "NS")
+DISCRETE = ("margin:early_strike", "margin:fall")   # on/off tests, located by bisection
+
+
+@dataclass
+class BranchPoint:
+    """A converged point: the gait, z = (W, lam) and the unit tangent there."""
+
+    gait: PeriodicGait
+    z: np.ndarray
+    tangent: np.ndarray
+
+    @property
+    def param(self) -> float:
+        return float(self.z[-1])
+
+    @property
+    def tests(self) -> dict[str, float]:
+        return stability.test_functions(self.gait.monodromy)
+
+    def record(self, name: str) -> dict:
+        """JSON-ready summary of the point."""
+        g = self.gait
+        return {"param": self.param, "name": name, "period": g.k,
+                "alpha": [s["alpha"] for s in g.steps], "T": [s["T"] for s in g.steps],
+                "dX": [s["dX"] for s in g.steps], "dE": [s["dE"] for s in g.steps],
+                "SR": [s["SR"] for s in g.steps], "v": g.cycle_v, "cycle_SR": g.cycle_SR,
+                "cycle_T": g.period,
+                "multipliers": [[float(m.real), float(m.imag)] for m in g.multipliers],
+                "stable": g.stable, "valid": g.valid, "margins": g.margins}
+
+
+@dataclass
+class Bifurcation:
+    """A located special point: PD, fold, NS, or 'invalid' (a margin reaching zero)."""
+
+    type: str
+    point: BranchPoint
+    period: int
+    branch: int
+    detail: str = ""
+
+    @property
+    def param(self) -> float:
+        return self.point.param
+
+    def record(self, name: str) -> dict:
+        return {"type": self.type, "param": self.param, "name": name, "period": self.period,
+                "branch": self.branch, "detail": self.detail,
+                "alpha": [s["alpha"] for s in self.point.gait.steps],
+                "multipliers": [[float(m.real), float(m.imag)] for m in self.point.gait.multipliers]}
+
+
+@dataclass
+class Branch:
+    """A traced branch of k-period gaits and why it ended."""
+
+    period: int
+    index: int
+    points: list[BranchPoint] = field(default_factory=list)
+    bifurcations: list[Bifurcation] = field(default_factory=list)
+    end: str = ""
+    parent: int | None = None
+
+
+class BranchSystem:
+    """The k-period BVP with parameter `name` free: residual, corrector and tangents."""
+
+    def __init__(self, name: str, k: int, scheme: Scheme = Scheme(), codegen: bool = False,
+                 tol: float = 1e-10):
+        self.name, self.k, self.index = name, k, parameters.index(name)
+        self.step = step_model(scheme, codegen)
+        lay = self.step.layout
+        self.n = k * lay.size
+        npar = self.step.function.size1_in(1)
+        z, pb = ca.MX.sym("z", self.n + 1), ca.MX.sym("pb", npar)
+        p = ca.vertcat(pb[:self.index], z[self.n], pb[self.index + 1:])
+        G = periodic_residual(self.step, k, z[:self.n], p)
+        self.jacobian = ca.Function("pvpdw_branch_jac", [z, pb], [ca.jacobian(G, z)])
+        w = np.zeros(self.n + 1)
+        for j in range(k):
+            o = j * lay.size
+            w[o + lay.y0.start:o + lay.y0.stop] = 1.0
+            w[o + lay.T] = 1.0
+        w[-1] = 1.0
+        self.weights = w
+        # the arclength row touches only the weighted entries, so the Jacobian stays sparse
+        self.sub = np.flatnonzero(w)
+        zp, tw = ca.MX.sym("zp", self.n + 1), ca.MX.sym("tw", len(self.sub))
+        F = ca.Function("pvpdw_branch", [z, ca.vertcat(pb, zp, tw)],
+                        [ca.vertcat(G, ca.dot(tw, (z - zp)[self.sub.tolist()]))])
+        self.corrector = ca.rootfinder("pvpdw_branch_newton", "newton", F,
+                                       {"abstol": tol, "abstolStep": 1e-14, "max_iter": 12,
+                                        "error_on_fail": False})
+
+    def norm(self, v: np.ndarray) -> float:
+        return float(np.sqrt(np.sum(self.weights * v * v)))
+
+    def p_of(self, pb: np.ndarray, lam: float) -> np.ndarray:
+        p = np.array(pb, float)
+        p[self.index] = lam
+        return p
+
+    def correct(self, z_pred: np.ndarray, t: np.ndarray, pb: np.ndarray) -> tuple[np.ndarray | None, int]:
+        """Newton from z_pred on the plane through it normal to t; (None, iters) on failure."""
+        z = np.asarray(self.corrector(z_pred, np.concatenate([pb, z_pred, (self.weights * t)[self.sub]]))).ravel()
+        st = self.corrector.stats()
+        ok = bool(st.get("success")) and np.all(np.isfinite(z))
+        return (z if ok else None), int(st.get("iter_count", 0))
+
+    def tangent(self, z: np.ndarray, pb: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
+        """Unit tangent at z, oriented along t_prev: solves [G_z; w t_prev] t = [0; 1]."""
+        Gz = stability.to_scipy(self.jacobian(z, pb))
+        A = sp.vstack([Gz, sp.csr_matrix(self.weights * t_prev)]).tocsc()
+        rhs = np.zeros(self.n + 1)
+        rhs[-1] = 1.0
+        t = spla.splu(A).solve(rhs)
+        return t / self.norm(t)
+
+    def point(self, z: np.ndarray, pb: np.ndarray, t_prev: np.ndarray,
+              info: dict | None = None) -> BranchPoint:
+        gait = PeriodicGait(self.k, self.p_of(pb, z[-1]), z[:-1], self.step, info or {})
+        return BranchPoint(gait, z, self.tangent(z, pb, t_prev))
+
+
+_SYSTEMS: dict[tuple, BranchSystem] = {}
+
+
+def branch_system(name: str, k: int, scheme: Scheme = Scheme(), codegen: bool = False) -> BranchSystem:
+    """A BranchSystem, built once per process."""
+    key = (name, k, scheme, codegen)
+    if key not in _SYSTEMS:
+        _SYSTEMS[key] = BranchSystem(name, k, scheme, codegen)
+    return _SYSTEMS[key]
+
+
+@dataclass
+class Settings:
+    """Step control and location tolerances."""
+
+    ds: float = 0.01          # first step (weighted arclength)
+    ds_min: float = 1e-6
+    ds_max: float = 0.04
+    max_points: int = 400
+    tol: float = 1e-7         # location tolerance in the parameter
+    min_cos: float = 0.95     # reject steps that turn the tangent more than this
+
+
+def _tests(pt: BranchPoint) -> dict[str, float]:
+    """All watched scalars at a point: bifurcation tests and validity margins."""
+    out = dict(pt.tests)
+    out.update({f"margin:{m}": v for m, v in pt.gait.margins.items()})
+    out["margin:early_strike"] = -1.0 if any(s["early_strike"] for s in pt.gait.steps) else 1.0
+    out["margin:fall"] = -1.0 if any(s["fall"] for s in pt.gait.steps) else 1.0
+    return out
+
+
+def _ns_crossing(a: BranchPoint, b: BranchPoint) -> bool:
+    """A complex pair crossed the unit circle between a and b (NS test alone also flags
+    neutral saddles mu_i mu_j = 1)."""
+    def outside(pt):
+        return sum(1 for m in pt.gait.multipliers if abs(m.imag) > 1e-9 and abs(m) > 1)
+    return outside(a) != outside(b)
+
+
+def locate(system: BranchSystem, pb: np.ndarray, a: BranchPoint, b: BranchPoint,
+           fn: Callable[[BranchPoint], float], tol: float, discrete: bool = False) -> BranchPoint:
+    """The point between a and b where fn changes sign, to `tol` in the parameter.
+
+    Points between a and b are corrected from a along a's tangent at arclength s, as b was;
+    Illinois iteration on s (bisection for on/off tests, which then return the last point
+    on a's side).
+    """
+    lo = (0.0, fn(a), a)
+    hi = (float(np.sum(system.weights * a.tangent * (b.z - a.z))), fn(b), b)
+    side, best = 0, b
+    for _ in range(80):
+        if abs(hi[2].param - lo[2].param) < tol:
+            break
+        s = 0.5 * (lo[0] + hi[0]) if discrete else hi[0] - hi[1] * (hi[0] - lo[0]) / (hi[1] - lo[1])
+        if not min(lo[0], hi[0]) < s < max(lo[0], hi[0]):
+            s = 0.5 * (lo[0] + hi[0])
+        z, _ = system.correct(a.z + s * a.tangent, a.tangent, pb)
+        if z is None:
+            break
+        best = system.point(z, pb, a.tangent)
+        f = fn(best)
+        if f == 0:
+            break
+        if np.sign(f) == np.sign(lo[1]):
+            lo = (s, f, best)
+            hi = (hi[0], hi[1] / 2, hi[2]) if side == -1 else hi
+            side = -1
+        else:
+            hi = (s, f, best)
+            lo = (lo[0], lo[1] / 2, lo[2]) if side == 1 else lo
+            side = 1
+    return lo[2] if discrete else best
+
+
+def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tuple[float, float],
+          settings: Settings = Settings(), index: int = 0, progress: Progress | None = None,
+          label: str = "", detect: bool = True) -> Branch:
+    """Follow the branch from `first` (its tangent gives the direction) within bounds.
+
+    Located special points are inserted among the branch points; the branch ends on a bound
+    of the parameter range, at loss of validity, or when the step size underflows. With
+    detect=False nothing is located (used to carry a solution to a parameter value).
+    """
+    lo, hi = min(bounds), max(bounds)
+    var = parameters.parameter(system.name)
+    branch = Branch(system.k, index, [first])
+    ds, cur = settings.ds, first
+    while not branch.end:
+        if len(branch.points) >= settings.max_points:
+            branch.end = "max_points"
+            break
+        z, iters = system.correct(cur.z + ds * cur.tangent, cur.tangent, pb)
+        nxt = None
+        if z is not None and var.check(float(z[-1])) is None:
+            nxt = system.point(z, pb, cur.tangent, {"iterations": iters})
+            if float(np.sum(system.weights * nxt.tangent * cur.tangent)) < settings.min_cos:
+                nxt = None
+        if nxt is None:
+            ds /= 2
+            if ds < settings.ds_min:
+                branch.end = "step size underflow"
+            continue
+        if not lo <= nxt.param <= hi:
+            bound = hi if nxt.param > hi else lo
+            nxt = locate(system, pb, cur, nxt, lambda pt: pt.param - bound, settings.tol * 1e-3)
+            branch.end = "reached the end of the parameter range"
+        found, stop = _special_points(cur, nxt, system, pb, settings, index) if detect else ([], "")
+        branch.bifurcations.extend(found)
+        branch.points.extend(f.point for f in found)
+        if stop:
+            branch.end = stop
+        else:
+            branch.points.append(nxt)
+        cur = branch.points[-1]
+        if progress is not None:
+            progress.update((cur.param - bounds[0]) / (bounds[1] - bounds[0]),
+                            f"{label}period {system.k} {system.name}={cur.param:.5f} "
+                            f"points {len(branch.points)}")
+        ds = min(ds * (1.5 if iters <= 3 else 1.0 if iters <= 6 else 0.6), settings.ds_max)
+    return branch
+
+
+def _special_points(a: BranchPoint, b: BranchPoint, system: BranchSystem, pb: np.ndarray,
+                    settings: Settings, index: int) -> tuple[list[Bifurcation], str]:
+    """Locate what changed sign between a and b, in arclength order; if the branch ends
+    there (validity lost, or merging into a shorter period), also why, cutting the list."""
+    ta, tb = _tests(a), _tests(b)
+    found = []
+    for key in ta:
+        if np.sign(ta[key]) == np.sign(tb[key]) or (key == "NS" and not _ns_crossing(a, b)):
+            continue
+        fn = (lambda k: lambda pt: _tests(pt)[k])(key)
+        pt = locate(system, pb, a, b, fn, settings.tol, discrete=key in DISCRETE)
+        if key.startswith("margin:"):
+            found.append(Bifurcation("invalid", pt, system.k, index, key.split(":", 1)[1]))
+        elif abs(fn(pt)) > min(abs(ta[key]), abs(tb[key])):
+            continue   # a pole, not a root: the map is singular there (e.g. a grazing strike)
+        elif key == "fold" and system.k > 1 and minimal_period(pt.gait, 1e-5) < system.k:
+            m = minimal_period(pt.gait, 1e-5)
+            found.append(Bifurcation("PD", pt, m, index, f"merges into the {m}-period branch"))
+        else:
+            found.append(Bifurcation(key, pt, system.k, index))
+    found.sort(key=lambda f: float(np.sum(system.weights * a.tangent * (f.point.z - a.z))))
+    for i, f in enumerate(found):
+        if f.type == "invalid":
+            return found[:i + 1], f"invalid: {f.detail}"
+        if f.period < system.k:
+            return found[:i + 1], f"merged into the {f.period}-period branch"
+    return found, ""
+
+
+@dataclass
+class Analysis:
+    """All branches traced in [start, stop] of parameter `name` and their special points."""
+
+    name: str
+    start: float
+    stop: float
+    base: dict[str, float]
+    branches: list[Branch]
+
+    @property
+    def bifurcations(self) -> list[Bifurcation]:
+        return [b for br in self.branches for b in br.bifurcations]
+
+    def to_dict(self) -> dict:
+        return {"param": self.name, "from": self.start, "to": self.stop, "base": self.base,
+                "branches": [{"index": b.index, "period": b.period, "parent": b.parent,
+                              "end": b.end, "n_points": len(b.points)} for b in self.branches],
+                "points": [dict(pt.record(self.name), branch=b.index)
+                           for b in self.branches for pt in b.points],
+                "bifurcations": [f.record(self.name) for f in self.bifurcations]}
+
+
+def first_point(system: BranchSystem, gait: PeriodicGait, direction: float) -> BranchPoint:
+    """A BranchPoint from a solved gait, its tangent pointing to increasing/decreasing lam."""
+    z = np.append(gait.W, gait.p[system.index])
+    e = np.zeros_like(z)
+    e[-1] = direction
+    return system.point(z, gait.p, e, gait.info)
+
+
+def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float] | None = None, *,
+            max_period: int = 4, scheme: Scheme = Scheme(), codegen: bool = False,
+            settings: Settings = Settings(), progress: bool = False,
+            start_gait: PeriodicGait | None = None) -> Analysis:
+    """Trace the 1-period branch from start to stop and, at each doubling, the branch of
+    twice the period (up to max_period) within the same range."""
+    parameters.parameter(name)
+    parameters.check(name, start)
+    parameters.check(name, stop)
+    if start == stop:
+        raise ValueError(f"{name}: --from and --to are equal ({start})")
+    base = dict(overrides or {})
+    base.pop(name, None)
+    p0 = parameters.parameter_vector({**base, name: start})
+    bar = Progress(progress)
+    try:
+        gait = start_gait or gait_at(1, {**base, name: start}, scheme=scheme, codegen=codegen)
+        sys1 = branch_system(name, 1, scheme, codegen)
+        first = first_point(sys1, gait, np.sign(stop - start))
+        branches = [trace(sys1, p0, first, (start, stop), settings, 0, bar, "branch 0 ")]
+        queue = list(branches)
+        while queue:
+            br = queue.pop(0)
+            for bif in br.bifurcations:
+                if bif.type != "PD" or bif.period != br.period or 2 * br.period > max_period:
+                    continue
+                sysk = branch_system(name, 2 * br.period, scheme, codegen)
+                try:
+                    pt = switch_branch(sysk, bif, p0)
+                except GaitNotFound as err:
+                    bif.detail = str(err)
+                    continue
+                new = trace(sysk, p0, pt, (start, stop), settings, len(branches), bar,
+                            f"branch {len(branches)} ")
+                new.parent = br.index
+                # the new branch starts on the doubling point itself, for the figure
+                new.points.insert(0, _doubled_point(sysk, bif, p0))
+                branches.append(new)
+                queue.append(new)
+    finally:
+        bar.close()
+    return Analysis(name, start, stop, base, branches)
+
+
+def switch_branch(system: BranchSystem, bif: Bifurcation, pb: np.ndarray,
+                  eps: float = 1e-3) -> BranchPoint:
+    """First point of the 2k-period branch born at a period doubling of a k-period branch.
+
+    `system` is the 2k-period BranchSystem. The doubled k-period solution is a point of it
+    where its branch crosses the new one; the new branch leaves along
+    d = (dw_j dy_j, -dw_j dy_j), dy the -1 eigenvector carried around the k steps
+    (stability.critical_directions). Newton on <d, z - z_bif - eps d> = 0 lands on the new
+    branch, eps away from the crossing (larger eps is tried if it falls back).
+    """
+    g = bif.point.gait
+    dys = stability.critical_directions(g.sensitivities, -1.0)
+    dW = np.concatenate([sign * (g.sensitivities[j].dw @ dys[j]) for sign in (1.0, -1.0)
+                         for j in range(g.k)])
+    z0 = np.concatenate([g.W, g.W, [bif.param]])
+    d = np.append(dW, 0.0)
+    d /= system.norm(d)
+    for e in (eps, 3 * eps, 1e-2):
+        z, _ = system.correct(z0 + e * d, d, pb)
+        if z is None:
+            continue
+        pt = system.point(z, pb, d)
+        if minimal_period(pt.gait, 1e-9) == system.k:
+            return pt
+    raise GaitNotFound(f"branch switching at the doubling at {bif.param:.8g} did not leave "
+                       f"the {g.k}-period branch")
+
+
+def carry(gait: PeriodicGait, name: str, value: float, scheme: Scheme = Scheme(),
+          codegen: bool = False, settings: Settings = Settings(ds_max=0.05)) -> PeriodicGait:
+    """The gait continued (no detection) from its value of `name` to `value`."""
+    system = branch_system(name, gait.k, scheme, codegen)
+    here = float(gait.p[system.index])
+    if here == value:
+        return gait
+    first = first_point(system, gait, np.sign(value - here))
+    br = trace(system, gait.p, first, (here, value), settings, detect=False)
+    last = br.points[-1]
+    if abs(last.param - value) > 1e-8:
+        raise GaitNotFound(f"the {gait.k}-period gait at {name} = {here:g} does not continue to "
+                           f"{value:g} ({br.end} at {name} = {last.param:.6g})")
+    return solve_gait(gait.k, system.p_of(gait.p, value), last.z[:-1], scheme, codegen)
+
+
+def gait_at(k: int, overrides: Mapping[str, float] | None = None, *, scheme: Scheme = Scheme(),
+            codegen: bool = False) -> PeriodicGait:
+    """The k-period gait at the given parameters: from a simulated guess, or, if that fails,
+    continued from the table's defaults one overridden parameter at a time."""
+    overrides = dict(overrides or {})
+    p = parameters.parameter_vector(overrides)
+    try:
+        return find_gait(k, p=p, scheme=scheme, codegen=codegen)
+    except GaitNotFound as first_error:
+        defaults = parameters.parameter_vector()
+        if np.array_equal(p, defaults):
+            raise
+        try:
+            gait = find_gait(k, p=defaults, scheme=scheme, codegen=codegen)
+            for name, value in overrides.items():
+                gait = carry(gait, name, float(value), scheme, codegen)
+        except GaitNotFound as err:
+            raise GaitNotFound(f"{first_error}; continuation from the defaults: {err}") from None
+        return gait
+
+
+def _doubled_point(system: BranchSystem, bif: Bifurcation, pb: np.ndarray) -> BranchPoint:
+    """The doubling point as a (degenerate) point of the 2k-period branch."""
+    g = bif.point.gait
+    z = np.concatenate([g.W, g.W, [bif.param]])
+    gait = PeriodicGait(system.k, g.p, z[:-1], system.step, g.info)
+    return BranchPoint(gait, z, np.zeros_like(z))
