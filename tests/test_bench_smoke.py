@@ -1,0 +1,46 @@
+"""The benchmark runs end to end at tiny sizes (not a measurement: it only must not rot)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pvpdw_cosim import bench
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_quick_runs_every_row(tmp_path, fmu_path):
+    out = tmp_path / "bench.json"
+    t0 = time.perf_counter()
+    # a subprocess: the sweep rows start worker processes, which re-import the main module
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "run.py"), "--quick", "--json", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    elapsed = time.perf_counter() - t0
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert elapsed < 30, f"the quick benchmark took {elapsed:.1f} s"
+    data = json.loads(out.read_text())
+    keys = [row["key"] for row in data["rows"]]
+    expected = [k for k in bench.ALL_ROWS if k not in bench.QUICK_SKIP]
+    assert keys == expected
+    rows = {row["key"]: row for row in data["rows"]}
+    for k in ("fmpy-sim", "fmpy-bare", "c-loop", "scipy-numpy", "scipy-casadi", "cvodes", "sweep-1p"):
+        assert rows[k]["seconds"] and rows[k]["seconds"] > 0, k
+        assert rows[k]["n_rhs"] and rows[k]["n_rhs"] > 0, k
+    # every FMU path counts the same evaluations: the same calls reach the same solver
+    assert rows["fmpy-sim"]["n_rhs"] == rows["fmpy-bare"]["n_rhs"] == rows["c-loop"]["n_rhs"]
+    acc = data["accuracy"]
+    assert acc["passed"] and acc["fmu_vs_scipy"] < 1e-6
+    assert len(data["targets"]) == 5
+    # the printed table names every row and the accuracy verdict
+    for k in expected:
+        assert k in r.stdout
+    assert "PASSED" in r.stdout and "targets:" in r.stdout
+
+
+def test_numpy_baseline_is_the_model():
+    """The hand-written numpy RHS and impact agree with biped.py."""
+    assert bench.check_numpy_model(bench.NumpyBiped()) < 1e-9
+    assert bench.check_numpy_model(bench.NumpyBiped({"l_T": -0.2, "R": 0.5, "psi": 0.1})) < 1e-9
