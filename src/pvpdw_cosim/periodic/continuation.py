@@ -337,11 +337,15 @@ def first_point(system: BranchSystem, gait: PeriodicGait, direction: float) -> B
 
 
 def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float] | None = None, *,
-            max_period: int = 4, scheme: Scheme = Scheme(), codegen: bool = False,
-            settings: Settings = Settings(), progress: bool = False,
+            period: int = 1, max_period: int = 4, scheme: Scheme = Scheme(),
+            codegen: bool = False, settings: Settings = Settings(), progress: bool = False,
             start_gait: PeriodicGait | None = None) -> Analysis:
-    """Trace the 1-period branch from start to stop and, at each doubling, the branch of
-    twice the period (up to max_period) within the same range."""
+    """Trace the `period`-period branch from start to stop and, at each doubling, the branch
+    of twice the period (up to max_period) within the same range.
+
+    The first gait is `start_gait` (its parameters are used; its value of `name` must be
+    `start`) or gait_at(period, overrides with name = start).
+    """
     parameters.parameter(name)
     parameters.check(name, start)
     parameters.check(name, stop)
@@ -349,11 +353,19 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
         raise ValueError(f"{name}: --from and --to are equal ({start})")
     base = dict(overrides or {})
     base.pop(name, None)
-    p0 = parameters.parameter_vector({**base, name: start})
+    if start_gait is not None:
+        p0 = start_gait.p
+        if p0[parameters.index(name)] != start:
+            raise ValueError(f"start_gait has {name} = {p0[parameters.index(name)]}, not {start}")
+        names = parameters.parameter_names()
+        defaults = parameters.parameter_vector()
+        base = {n: float(v) for n, v, d in zip(names, p0, defaults) if v != d and n != name}
+    else:
+        p0 = parameters.parameter_vector({**base, name: start})
     bar = Progress(progress)
     try:
-        gait = start_gait or gait_at(1, {**base, name: start}, scheme=scheme, codegen=codegen)
-        sys1 = branch_system(name, 1, scheme, codegen)
+        gait = start_gait or gait_at(period, {**base, name: start}, scheme=scheme, codegen=codegen)
+        sys1 = branch_system(name, gait.k, scheme, codegen)
         first = first_point(sys1, gait, np.sign(stop - start))
         branches = [trace(sys1, p0, first, (start, stop), settings, 0, bar, "branch 0 ")]
         queue = list(branches)
