@@ -22,7 +22,8 @@ from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-LAYER_FILES = ("fmi2_biped.c", "CMakeLists.txt")
+# pvpdw_biped_all.c: the one file a source-FMU importer compiles (fmi2_biped.c + model)
+LAYER_FILES = ("fmi2_biped.c", "pvpdw_biped_all.c", "CMakeLists.txt")
 
 
 class BuildError(RuntimeError):
@@ -75,8 +76,13 @@ def write_sources(dest: Path) -> str:
 
 
 def source_files(tree: Path) -> list[str]:
-    """The C files another tool compiles to rebuild the FMU (listed in SourceFiles)."""
-    return ["fmi2_biped.c", codegen.MODEL_C]
+    """The C files another tool compiles to rebuild the FMU (listed in SourceFiles).
+
+    One unity file that includes fmi2_biped.c and the generated model: importers compile
+    SourceFiles without our CMake settings (no defines, default visibility), and in one
+    unit the CasADi functions are static, so only the fmi2* functions are exported.
+    """
+    return ["pvpdw_biped_all.c"]
 
 
 def _run(cmd: list[str], log: Path) -> None:
