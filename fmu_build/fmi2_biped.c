@@ -355,6 +355,10 @@ static int ig_step(Model *m, char *reason, size_t n) {
         const double h = ig->h, *k1 = ig->f, *x = ig->x;
         double err = 0;
         int i;
+        if (!(ig->t + h > ig->t)) { /* below the resolution of t (t huge, h tiny or not finite) */
+            snprintf(reason, n, "step size %g underflows at t = %.12g s", h, ig->t);
+            return -1;
+        }
         for (i = 0; i < NX; i++) xs[i] = x[i] + h * A21 * k1[i];
         ode(m, xs, k2);
         for (i = 0; i < NX; i++) xs[i] = x[i] + h * (A31 * k1[i] + A32 * k2[i]);
@@ -428,6 +432,7 @@ static int ig_step(Model *m, char *reason, size_t n) {
             /* move past the crossing: the guard must go negative before the next one counts */
             while (ta < ig->t0 + ig->hs) {
                 double t2 = fmin(ig->t0 + ig->hs, ta + ig->hs / 64);
+                if (!(t2 > ta)) break; /* no progress at the resolution of t */
                 dense(ig, t2, x);
                 ta = t2;
                 if (guard(m, x, 0) < 0) break;
@@ -748,6 +753,28 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 }
 
 /* ------------------------------------------------------------------ FMI: FMU state */
+/* The header guards against bytes of another model or build; the checksum against bytes that
+ * were changed on the way (a corrupted file must be refused, never restored). */
+typedef struct { unsigned magic, bytes; char guid[48]; unsigned long long checksum; } SerialHeader;
+
+static unsigned long long fnv1a(const unsigned char *p, size_t n) {
+    unsigned long long h = 1469598103934665603ULL;
+    for (size_t i = 0; i < n; i++) h = (h ^ p[i]) * 1099511628211ULL;
+    return h;
+}
+
+/* A state an instance can resume from: one known mode, a known interface type. Reads the two
+ * fields byte-wise, so the state may sit at any alignment (inside a serialized buffer). */
+static int state_plausible(const void *state) {
+    const int modes[] = {ST_INSTANTIATED, ST_INIT, ST_EVENT, ST_CONT, ST_STEP_DONE, ST_STEP_FAILED, ST_TERMINATED};
+    int mode, ok = 0;
+    fmi2Type type;
+    memcpy(&mode, (const char *)state + offsetof(Model, mode), sizeof mode);
+    memcpy(&type, (const char *)state + offsetof(Model, type), sizeof type);
+    for (size_t i = 0; i < sizeof modes / sizeof *modes; i++) ok |= mode == modes[i];
+    return ok && (type == fmi2ModelExchange || type == fmi2CoSimulation);
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     Model *m = (Model *)c;
     if (!check_state(m, "fmi2GetFMUstate", ST_ANY)) return fmi2Error;
@@ -762,6 +789,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     Model *m = (Model *)c;
     if (!check_state(m, "fmi2SetFMUstate", ST_ANY)) return fmi2Error;
     if (!state) return FAIL(m, "fmi2SetFMUstate: null state");
+    if (!state_plausible(state)) return FAIL(m, "fmi2SetFMUstate: not a state of this FMU");
     if (((const Model *)state)->type != m->type) return FAIL(m, "fmi2SetFMUstate: state of another interface type");
     memcpy(m, state, STATE_BYTES);
     return fmi2OK;
@@ -776,8 +804,6 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     }
     return fmi2OK;
 }
-
-typedef struct { unsigned magic, bytes; char guid[48]; } SerialHeader;
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
     Model *m = (Model *)c;
@@ -798,6 +824,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
     h.magic = SERIAL_MAGIC;
     h.bytes = (unsigned)STATE_BYTES;
     snprintf(h.guid, sizeof h.guid, "%s", MODEL_GUID);
+    h.checksum = fnv1a((const unsigned char *)state, STATE_BYTES);
     memcpy(bytes, &h, sizeof h);
     memcpy(bytes + sizeof h, state, STATE_BYTES);
     return fmi2OK;
@@ -812,6 +839,9 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
     memcpy(&h, bytes, sizeof h);
     if (h.magic != SERIAL_MAGIC || h.bytes != STATE_BYTES || strncmp(h.guid, MODEL_GUID, sizeof h.guid) != 0)
         return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (GUID %s)", MODEL_GUID);
+    if (h.checksum != fnv1a((const unsigned char *)bytes + sizeof h, STATE_BYTES) ||
+        !state_plausible(bytes + sizeof h))
+        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are corrupted (checksum or content does not match)");
     if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
     if (!*state) return FAIL(m, "fmi2DeSerializeFMUstate: out of memory");
     memcpy(*state, bytes + sizeof h, STATE_BYTES);
