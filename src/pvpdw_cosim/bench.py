@@ -1021,7 +1021,11 @@ def machine() -> dict[str, str]:
         cpu = platform.processor() or "unknown"
     cc = _compiler()
     cc_version = _run([cc, "--version"]).stdout.splitlines()[0] if cc else "none"
-    return {"nproc": str(os.cpu_count()), "cpu": cpu, "os": platform.platform(),
+    try:
+        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        load = "n/a"
+    return {"nproc": str(os.cpu_count()), "cpu": cpu, "load average (1/5/15 min, at the end)": load, "os": platform.platform(),
             "python": platform.python_version(), "casadi": casadi.__version__,
             "fmpy": fmpy.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
             "cc": cc_version}
@@ -1090,7 +1094,7 @@ QUICK_SKIP = ("continuation-cg",)   # its first run compiles the BVP (~15 s)
 
 def run(sizes: Sizes, only: list[str] | None = None, skip: list[str] | None = None,
         log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
-        quick: bool = False) -> tuple[list[Row], dict, dict]:
+        quick: bool = False, fmu: str | Path | None = None) -> tuple[list[Row], dict, dict]:
     """Measure the rows; return them, the accuracy check and the machine description."""
     from pvpdw_cosim.fmu import ensure_fmu
     from pvpdw_cosim.simulate import Simulator
@@ -1099,7 +1103,9 @@ def run(sizes: Sizes, only: list[str] | None = None, skip: list[str] | None = No
     unknown = [k for k in (only or []) + (skip or []) if k not in ALL_ROWS]
     if unknown:
         raise ValueError(f"unknown row(s) {', '.join(unknown)}; rows are: {', '.join(ALL_ROWS)}")
-    path = ensure_fmu()
+    path = Path(fmu) if fmu else ensure_fmu()
+    if not path.exists():
+        raise FileNotFoundError(f"no FMU at {path}")
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="pvpdw-bench-") as work, Simulator(path) as sim:
         ctx = Context(sizes, path, sim, build_native(Path(work)), log)
@@ -1137,6 +1143,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--skip", nargs="+", metavar="ROW", help="rows to leave out")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     p.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    p.add_argument("--fmu", metavar="PATH",
+                   help="benchmark this FMU (default: the cached build of the installed sources; "
+                        "the periodic rows do not use the FMU)")
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -1145,7 +1154,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if args.repeats < 1:
             raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
         sizes.repeats = args.repeats
-    rows, acc, info = run(sizes, args.only, args.skip, quick=args.quick)
+    rows, acc, info = run(sizes, args.only, args.skip, quick=args.quick, fmu=args.fmu)
     print(report(rows, acc, info, markdown=args.markdown, quick=args.quick))
     if args.json:
         Path(args.json).write_text(json.dumps(to_json(rows, acc, info), indent=1) + "\n")
