@@ -707,9 +707,10 @@ def _harness_sweep():
     return None
 
 
-def _sweep_spec(sweep, s: Sizes, start: float, stop: float):
+def _sweep_spec(sweep, s: Sizes, start: float, stop: float, tol: float | None = None):
+    kw = {} if tol is None else {"tol": tol}
     return sweep.SweepSpec("l_T", start, stop, s.lt_step, fixed={"R": 0.3}, transient=s.transient,
-                           record=s.recorded)
+                           record=s.recorded, **kw)
 
 
 def _minimal_sweep(sim, s: Sizes, start: float, stop: float, tol: float) -> list[dict]:
@@ -733,33 +734,50 @@ def _sweep_summary(records: list[dict]) -> str:
             f"{len(records)} values") + (f", falls at {fall:g}" if fall is not None else "")
 
 
-def row_sweep_one(ctx: Context) -> Row:
+def row_sweep_one(ctx: Context, tol: float | None = None) -> Row:
+    """The sweep in this process; `tol` None: the harness's default tolerance."""
     s, sim = ctx.sizes, ctx.sim
     sweep = _harness_sweep()
     stop = s.lt_stop
+    default_tol = _harness_tol(sweep)
     times, n_rhs, records = [], None, []
     for rep in range(s.sweep_repeats):
         with tempfile.TemporaryDirectory() as out, CountingSim(sim) as counter:
             t0 = time.perf_counter()
             if sweep is not None:
-                records = sweep.run_sweep(_sweep_spec(sweep, s, s.lt_start, stop), out, sim=sim)
+                records = sweep.run_sweep(_sweep_spec(sweep, s, s.lt_start, stop, tol), out, sim=sim)
             else:
-                records = _minimal_sweep(sim, s, s.lt_start, stop, 1e-10)
+                records = _minimal_sweep(sim, s, s.lt_start, stop, tol or default_tol)
             times.append(time.perf_counter() - t0)
         if counter.available:
             n_rhs = counter.total
-    ctx.results["sweep_records"] = records
     fell = [r["value"] for r in records if r["fell"]]
-    ctx.results["sweep_fall"] = fell[0] if fell else None
     n_steps = len(records) * (s.transient + s.recorded)
-    ctx.results["sweep_steps"] = n_steps
     how = ("harness.sweep.run_sweep" if sweep is not None else
            "minimal loop over Simulator.run_steps (no harness sweep API)")
-    tol = _harness_tol(sweep)
-    return Row("sweep-1p", "l_T sweep, R = 0.3, 1 process", median(times), "run", n_rhs=n_rhs,
+    if tol is None:
+        ctx.results["sweep_fall"] = fell[0] if fell else None
+        ctx.results["sweep_transitions"] = _transitions(records)
+        key, label, tol = "sweep-1p", "l_T sweep, R = 0.3, 1 process", default_tol
+    else:
+        same = _transitions(records) == ctx.results.get("sweep_transitions")
+        how += "; period changes " + ("the same as" if same else "DIFFER from") + " at the default tol"
+        key, label = f"sweep-1p-{tol:g}", f"l_T sweep, R = 0.3, 1 process, tol {tol:g}"
+    return Row(key, label, median(times), "run", n_rhs=n_rhs,
                repeats=times, note=f"{how}; {_sweep_summary(records)}; ~{n_steps} steps, tol {tol:g}; "
                                    "Simulator already open",
                extra={"harness": sweep is not None})
+
+
+def _transitions(records: list[dict]) -> list[tuple[float, str]]:
+    """(value, what starts there) along the sweep: period changes and the fall."""
+    out, last = [], None
+    for r in records:
+        what = "fell" if r["fell"] else str(r.get("period"))
+        if what != last:
+            out.append((r["value"], what))
+            last = what
+    return out
 
 
 def _harness_tol(sweep) -> float:
@@ -993,10 +1011,10 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
                 + ("" if ob is None else f" (bare fmi2* loop +{(ob - 1) * 100:.0f} %)"),
                 None if o is None else o - 1 <= 0.2))
     s1, s2 = rows.get("sweep-1p"), rows.get("sweep-2p")
+    s3 = rows.get("sweep-1p-1e-08")
     best = min((r for r in (s1, s2) if r and r.seconds), key=lambda r: r.seconds, default=None)
-    out.append(("R = 0.3 l_T sweep < 2 s",
-                "n/a" if best is None else " / ".join(f"{r.seconds:.2f} s ({r.key[-2:]})"
-                                                      for r in (s1, s2) if r and r.seconds),
+    text = " / ".join(f"{r.seconds:.2f} s ({r.key[6:]})" for r in (s1, s2, s3) if r and r.seconds)
+    out.append(("R = 0.3 l_T sweep < 2 s (at the harness's default tol)", text or "n/a",
                 None if best is None else best.seconds < 2.0))
     c = rows.get("continuation")
     cg = rows.get("continuation-cg")
@@ -1086,6 +1104,7 @@ ALL_ROWS = {
     "scipy-numpy": lambda c: row_scipy(c, "numpy"), "scipy-casadi": lambda c: row_scipy(c, "casadi"),
     "cvodes": row_cvodes, "cvodes-adams": lambda c: row_cvodes(c, "adams"),
     "sweep-1p": row_sweep_one, "sweep-2p": row_sweep_two,
+    "sweep-1p-1e-08": lambda c: row_sweep_one(c, tol=1e-8),
     "fixed-point": row_fixed_point, "continuation": row_continuation,
     "continuation-cg": lambda c: row_continuation(c, codegen=True),
 }
@@ -1117,7 +1136,9 @@ def run(sizes: Sizes, only: list[str] | None = None, skip: list[str] | None = No
             log(f"bench: {k} {_time_text(row)} ({time.perf_counter() - t0:.1f} s)")
             rows.append(row)
         acc = accuracy(ctx)
-    return rows, acc, machine()
+    info = machine()
+    info["fmu"] = f"{path.parent.name}/{path.name} (GUID {sim.md.guid})"
+    return rows, acc, info
 
 
 def to_json(rows: list[Row], acc: dict, info: dict) -> dict:
