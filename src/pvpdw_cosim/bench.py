@@ -215,13 +215,23 @@ def cpu_repeats(fn: Callable[[], object], repeats: int) -> tuple[list[float], ob
     return times, out
 
 
+LAST_CPU: list[float] = []   # CPU seconds of this process in the last wall_repeats
+
+
 def wall_repeats(fn: Callable[[], object], repeats: int) -> tuple[list[float], object]:
+    """Wall seconds of `repeats` calls of fn, and the last result (CPU times in LAST_CPU)."""
     times, out = [], None
+    LAST_CPU.clear()
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         times.append(time.perf_counter() - t0)
+        LAST_CPU.append(time.process_time() - c0)
     return times, out
+
+
+def _cpu_note() -> str:
+    return f"; CPU of this process {median(LAST_CPU):.2f} s" if LAST_CPU else ""
 
 
 def _compiler() -> str | None:
@@ -740,15 +750,16 @@ def row_sweep_one(ctx: Context, tol: float | None = None) -> Row:
     sweep = _harness_sweep()
     stop = s.lt_stop
     default_tol = _harness_tol(sweep)
-    times, n_rhs, records = [], None, []
+    times, cpu, n_rhs, records = [], [], None, []
     for rep in range(s.sweep_repeats):
         with tempfile.TemporaryDirectory() as out, CountingSim(sim) as counter:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             if sweep is not None:
                 records = sweep.run_sweep(_sweep_spec(sweep, s, s.lt_start, stop, tol), out, sim=sim)
             else:
                 records = _minimal_sweep(sim, s, s.lt_start, stop, tol or default_tol)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         if counter.available:
             n_rhs = counter.total
     fell = [r["value"] for r in records if r["fell"]]
@@ -765,7 +776,7 @@ def row_sweep_one(ctx: Context, tol: float | None = None) -> Row:
         key, label = f"sweep-1p-{tol:g}", f"l_T sweep, R = 0.3, 1 process, tol {tol:g}"
     return Row(key, label, median(times), "run", n_rhs=n_rhs,
                repeats=times, note=f"{how}; {_sweep_summary(records)}; ~{n_steps} steps, tol {tol:g}; "
-                                   "Simulator already open",
+                                   f"Simulator already open; CPU {median(cpu):.2f} s",
                extra={"harness": sweep is not None})
 
 
@@ -884,7 +895,7 @@ def row_fixed_point(ctx: Context) -> Row:
                n_rhs=c.calls + iters * n_col, repeats=times,
                note=f"periodic.gait.find_gait(1): guess by simulation ({c.calls} ode calls) + "
                     f"{iters} Newton its x {n_col} colloc. pts; multipliers {mult}{err}; "
-                    f"first call {first:.2f} s (builds the solver)")
+                    f"first call {first:.2f} s (builds the solver){_cpu_note()}")
 
 
 def row_continuation(ctx: Context, codegen: bool = False) -> Row:
@@ -918,6 +929,7 @@ def row_continuation(ctx: Context, codegen: bool = False) -> Row:
         return br, mults
 
     times, (br, mults) = wall_repeats(trace_once, ctx.sizes.periodic_repeats)
+    cpu_note = _cpu_note()
     system.correct = counted_correct
     try:
         br, mults = trace_once()
@@ -929,7 +941,7 @@ def row_continuation(ctx: Context, codegen: bool = False) -> Row:
     return Row(key, label, median(times), "run", n_rhs=iters[0] * n_col + pts * n_col, repeats=times,
                note=f"periodic.continuation.trace from Table I toward l_T = -0.3, ds_max 0.0075: {pts} points "
                     f"to l_T = {br.points[-1].param:.3f} ({br.end}), {iters[0]} Newton its; "
-                    f"bifurcations: {bifs}; system built in {build:.2f} s (not timed)")
+                    f"bifurcations: {bifs}; system built in {build:.2f} s (not timed){cpu_note}")
 
 
 # ============================================================================ accuracy check
