@@ -14,6 +14,7 @@ A k-period gait joins k steps by y0[j+1] = y_next[j] and closes with y0[0] = y_n
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -53,15 +54,14 @@ class Scheme:
             C[r] = np.polyder(basis)(tau[1:])
         return C, D
 
-    def basis(self, s: np.ndarray) -> np.ndarray:
+    def basis(self, s: np.ndarray | float) -> np.ndarray:
         """Lagrange basis values L[r, i] = l_r(s_i) at points s in [0, 1]."""
         tau = self.tau
-        s = np.atleast_1d(np.asarray(s, float))
-        L = np.ones((len(tau), len(s)))
+        diff = np.atleast_1d(np.asarray(s, float))[None, :] - tau[:, None]
+        L = np.empty_like(diff)
         for r in range(len(tau)):
-            for q in range(len(tau)):
-                if q != r:
-                    L[r] *= (s - tau[q]) / (tau[r] - tau[q])
+            others = np.delete(np.arange(len(tau)), r)
+            L[r] = np.prod(diff[others], axis=0) / np.prod(tau[r] - tau[others])
         return L
 
 
@@ -106,9 +106,10 @@ class StepLayout:
         X.append(u["Xb"][:, -1:])
         return np.array(t), np.hstack(X)
 
-    def from_path(self, y0: np.ndarray, T: float, path) -> np.ndarray:
+    def from_path(self, y0: np.ndarray, T: float,
+                  path: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
         """w sampled from a trajectory path(t) -> state (>= NX rows) over [0, T]."""
-        N, d, tau = self.scheme.elements, self.scheme.degree, self.scheme.tau
+        N, tau = self.scheme.elements, self.scheme.tau
         tc = ((np.arange(N)[:, None] + tau[None, 1:]) / N * T).ravel()
         tb = (np.arange(1, N + 1)) / N * T
         return self.pack(y0, T, np.asarray(path(tc))[:NX], np.asarray(path(tb))[:NX])
@@ -238,5 +239,5 @@ class PeriodicBVP:
         sol = solver(x0=W0, p=p, lbx=self.lower_bounds(), lbg=0, ubg=0)
         stats = solver.stats()
         W = np.asarray(sol["x"]).ravel()
-        ok = bool(stats.get("success")) and float(np.max(np.abs(self.residual(W, p)))) < 1e-8
+        ok = bool(stats.get("success")) and float(np.max(np.abs(np.asarray(self.residual(W, p))))) < 1e-8
         return W, {"solver": "ipopt", "iterations": stats.get("iter_count"), "success": ok}

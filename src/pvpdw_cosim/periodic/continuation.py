@@ -24,11 +24,10 @@ import scipy.sparse.linalg as spla
 
 from . import params as parameters
 from . import stability
-from .collocation import NY, Scheme, periodic_residual, step_model
+from .collocation import Scheme, periodic_residual, step_model
 from .gait import GaitNotFound, PeriodicGait, find_gait, minimal_period, solve_gait
 from .progress import Progress
 
-TESTS = ("PD", "fold", "NS")
 DISCRETE = ("margin:early_strike", "margin:fall")   # on/off tests, located by bisection
 
 
@@ -174,6 +173,7 @@ class Settings:
     max_points: int = 400
     tol: float = 1e-7         # location tolerance in the parameter
     min_cos: float = 0.95     # reject steps that turn the tangent more than this
+    max_step_gain: float = 1e6    # end the branch where a step Jacobian's norm exceeds this
 
 
 def _tests(pt: BranchPoint) -> dict[str, float]:
@@ -256,6 +256,13 @@ def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tupl
             if ds < settings.ds_min:
                 branch.end = "step size underflow"
             continue
+        if max(np.linalg.norm(s.A, 2) for s in nxt.gait.sensitivities) > settings.max_step_gain:
+            # typically T growing without bound as the gait nears the upright equilibrium;
+            # the IFT Jacobian (and every test function) is unreliable from here on
+            branch.points.append(nxt)
+            branch.end = (f"ill-conditioned step map (a step Jacobian's norm > "
+                          f"{settings.max_step_gain:g}, T = {nxt.gait.period:.3g} s)")
+            break
         if not lo <= nxt.param <= hi:
             bound = hi if nxt.param > hi else lo
             nxt = locate(system, pb, cur, nxt, lambda pt: pt.param - bound, settings.tol * 1e-3)

@@ -12,7 +12,7 @@ from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 
 from . import model, simulation, stability
-from .collocation import NX, PeriodicBVP, Scheme, StepLayout, StepModel
+from .collocation import PeriodicBVP, Scheme, StepLayout, StepModel
 from .params import parameter_vector
 
 # margins that must stay positive for a physical gait (located on a branch when they vanish)
@@ -37,6 +37,13 @@ def _powers() -> ca.Function:
     return ca.Function("powers", [x, p], [ca.vertcat(p1, p2)])
 
 
+@lru_cache(maxsize=None)
+def _gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [0, 1]."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return (x + 1) / 2, w / 2
+
+
 def abs_work(layout: StepLayout, w: np.ndarray, p: np.ndarray, gauss: int = 8) -> float:
     """Integral of |p1| + |p2| over the step, on the collocation polynomials.
 
@@ -47,32 +54,33 @@ def abs_work(layout: StepLayout, w: np.ndarray, p: np.ndarray, gauss: int = 8) -
     N, d = sch.elements, sch.degree
     u = layout.unpack(w)
     starts = np.column_stack([layout.start_state(u["y0"]), u["Xb"][:, :-1]])
+    nodes = [np.column_stack([starts[:, i], u["Xc"][:, i * d:(i + 1) * d]]) for i in range(N)]
     powers = _powers()
 
-    def full(X: np.ndarray) -> np.ndarray:
-        return np.vstack([X, np.zeros((model.N_STATE - NX, X.shape[1]))])
+    def pw(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Joint powers on element polynomials Xe at points given by basis values L, at once."""
+        return np.asarray(powers(model.full_state(np.hstack([Xe @ L for Xe, L in pairs])), p))
 
-    def pw(Xe: np.ndarray, s: np.ndarray) -> np.ndarray:
-        return np.asarray(powers(full(Xe @ sch.basis(s)), p))
-
-    gx, gw = np.polynomial.legendre.leggauss(gauss)
-    gx, gw = (gx + 1) / 2, gw / 2
     probe = np.linspace(0.0, 1.0, 2 * d + 2)
-    total = 0.0
-    for i in range(N):
-        Xe = np.column_stack([starts[:, i], u["Xc"][:, i * d:(i + 1) * d]])
-        vals = pw(Xe, probe)
+    vals = pw([(Xe, sch.basis(probe)) for Xe in nodes]).reshape(2, N, len(probe))
+    gx, gw = _gauss(gauss)
+    whole = sch.basis(gx)
+    pieces = []
+    for i, Xe in enumerate(nodes):
         cuts = [0.0, 1.0]
-        for m in range(vals.shape[0]):
-            for a, b in zip(range(len(probe) - 1), range(1, len(probe))):
-                if vals[m, a] * vals[m, b] < 0:
-                    cuts.append(brentq(lambda s: float(pw(Xe, np.array([s]))[m, 0]),
-                                       probe[a], probe[b], xtol=1e-15))
+        for m in range(2):
+            for a in np.flatnonzero(vals[m, i, :-1] * vals[m, i, 1:] < 0):
+                cuts.append(brentq(lambda s, m=m: float(pw([(Xe, sch.basis(s))])[m, 0]),
+                                   probe[a], probe[a + 1], xtol=1e-14))
+        if len(cuts) == 2:
+            pieces.append((Xe, whole, gw))
+            continue
         cuts = np.unique(cuts)
-        s = (cuts[:-1, None] + np.diff(cuts)[:, None] * gx[None, :]).ravel()
-        wts = (np.diff(cuts)[:, None] * gw[None, :]).ravel()
-        total += float(np.sum(wts * np.abs(pw(Xe, s)).sum(axis=0)))
-    return total * u["T"] / N
+        pieces.append((Xe, sch.basis((cuts[:-1, None] + np.diff(cuts)[:, None] * gx).ravel()),
+                       (np.diff(cuts)[:, None] * gw).ravel()))
+    values = np.abs(pw([(Xe, L) for Xe, L, _ in pieces])).sum(axis=0)
+    weights = np.concatenate([wt for _, _, wt in pieces])
+    return float(np.sum(weights * values)) * u["T"] / N
 
 
 def _early_strike(X: np.ndarray) -> bool:
@@ -106,7 +114,7 @@ class PeriodicGait:
             imp = model.impact(x_end, self.p)
             alpha_prev, alpha = -float(u["y0"][0]), float(x_end[0])
             _, X = lay.nodes(w)
-            z = np.asarray(ind(np.vstack([X, np.zeros((1, X.shape[1]))]), self.p))
+            z = np.asarray(ind(model.full_state(X), self.p))
             recs.append({
                 "alpha_prev": alpha_prev, "alpha": alpha, "T": u["T"],
                 **model.descriptors(alpha_prev, alpha, u["T"], x_end[4], Wabs, self.p),

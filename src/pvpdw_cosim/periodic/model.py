@@ -24,6 +24,12 @@ def functions() -> dict[str, ca.Function]:
     return biped.functions()
 
 
+def full_state(X: np.ndarray) -> np.ndarray:
+    """States (rows) padded with zeros to biped's full state vector (work, abs_work unused)."""
+    X = np.atleast_2d(np.asarray(X, float).T).T if np.ndim(X) == 1 else np.asarray(X, float)
+    return np.vstack([X, np.zeros((N_STATE - X.shape[0], X.shape[1]))])
+
+
 def section_embedding() -> np.ndarray:
     """S (4x3): mechanical state on the section from y = (theta1, dtheta1, dtheta2), theta2 = -theta1."""
     return np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
@@ -36,9 +42,7 @@ def section_coordinates(x: np.ndarray) -> np.ndarray:
 
 def impact(x_minus: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray | float]:
     """Heel strike at the pre-impact mechanical state: post-impact state and impulse data."""
-    x6 = np.zeros(N_STATE)
-    x6[:N_MECH] = x_minus[:N_MECH]
-    out = functions()["impact"](x=x6, p=p)
+    out = functions()["impact"](x=full_state(np.asarray(x_minus, float)[:N_MECH]), p=p)
     lam = np.asarray(out["impulse"]).ravel()
     return {"x_plus": np.asarray(out["x_plus"]).ravel()[:N_MECH], "impulse_x": float(lam[0]),
             "impulse_y": float(lam[1]), "liftoff_speed": float(out["liftoff_speed"]),
