@@ -578,8 +578,11 @@ heel_strike_event.terminal = True
 heel_strike_event.direction = 1
 
 
-def casadi_rhs(params: dict[str, float] | None = None):
-    """solve_ivp-style RHS calling biped's CasADi ode Function from Python."""
+def casadi_rhs(params: dict[str, float] | None = None, buffer: bool = False):
+    """solve_ivp-style RHS calling biped's CasADi ode Function from Python.
+
+    buffer: call it through Function.buffer() on preallocated numpy arrays (no conversion of
+    arguments and results on each call) instead of ode(x, u, p)."""
     from pvpdw_cosim.model import biped
     from pvpdw_cosim.model.variables import load
     ode = biped.functions()["ode"]
@@ -588,6 +591,20 @@ def casadi_rhs(params: dict[str, float] | None = None):
     for k, v in (params or {}).items():
         p[names.index(k)] = v
     u = np.zeros(2)
+    if buffer:
+        buf, trigger = ode.buffer()
+        xa, ya = np.zeros(ode.size1_in(0)), np.zeros(ode.size1_out(0))
+        ua, pa = u.copy(), p.copy()
+        for i, a in enumerate((xa, ua, pa)):
+            buf.set_arg(i, memoryview(a))
+        buf.set_res(0, memoryview(ya))
+
+        def rhs(t, x):
+            xa[:] = x
+            trigger()
+            return ya.copy()
+        rhs._keep = (buf, trigger, xa, ya, ua, pa)   # the buffer reads these arrays
+        return rhs, ode, p
 
     def rhs(t, x):
         return np.asarray(ode(x, u, p)).ravel()
@@ -620,8 +637,14 @@ def row_scipy(ctx: Context, kind: str) -> Row:
         if worst > 1e-9:
             raise RuntimeError(f"the hand-written numpy model differs from biped.py by {worst:.3g}")
         rhs, key, label = model.rhs, "scipy-numpy", "scipy solve_ivp RK45 + numpy RHS"
-    else:
+    elif kind == "casadi":
         rhs, key, label = casadi_rhs()[0], "scipy-casadi", "scipy solve_ivp RK45 + CasADi ode"
+    else:
+        rhs, key, label = (casadi_rhs(buffer=True)[0], "scipy-casadi-buf",
+                           "scipy solve_ivp RK45 + CasADi ode, Function.buffer")
+        x = np.array([*default_state(), 0.0, 0.0])
+        if np.max(np.abs(rhs(0, x) - casadi_rhs()[0](0, x))) > 1e-14:
+            raise RuntimeError("the buffered CasADi call gives other numbers")
     model.steps(1, default_state(), rhs)
     times, out = cpu_repeats(lambda: model.steps(n, default_state(), rhs), reps)
     ctx.results[f"{key}_steps"] = out["steps"]
@@ -974,7 +997,8 @@ def reference_run(ctx: Context) -> None:
 
 
 # ============================================================================ table and targets
-STEP_ROWS = ("fmpy-sim", "fmpy-bare", "c-loop", "scipy-numpy", "scipy-casadi", "cvodes", "cvodes-adams")
+STEP_ROWS = ("fmpy-sim", "fmpy-bare", "c-loop", "scipy-numpy", "scipy-casadi", "scipy-casadi-buf", "cvodes",
+             "cvodes-adams")
 TASK_ROWS = ("sweep-1p", "sweep-2p", "fixed-point", "continuation", "continuation-cg")
 
 
@@ -1114,6 +1138,7 @@ def report(rows: list[Row], acc: dict, info: dict, markdown: bool = False, quick
 ALL_ROWS = {
     "fmpy-sim": row_fmpy_sim, "fmpy-bare": row_fmpy_bare, "c-loop": row_c_loop,
     "scipy-numpy": lambda c: row_scipy(c, "numpy"), "scipy-casadi": lambda c: row_scipy(c, "casadi"),
+    "scipy-casadi-buf": lambda c: row_scipy(c, "buffer"),
     "cvodes": row_cvodes, "cvodes-adams": lambda c: row_cvodes(c, "adams"),
     "sweep-1p": row_sweep_one, "sweep-2p": row_sweep_two,
     "sweep-1p-1e-08": lambda c: row_sweep_one(c, tol=1e-8),
