@@ -1,0 +1,464 @@
+"""Parameter sweeps: one parameter over a range, the post-impact state carried along.
+
+At each value the biped walks `transient` steps from the last post-impact state of the
+previous value and the next `record` steps are kept (how bifurcation diagrams are made).
+Each value is appended to `<name>.jsonl` as soon as it is done, one JSON object per line,
+next to `<name>.meta.json` (the sweep's definition, all parameters, the FMU's GUID, package
+versions). An interrupted sweep loses at most the value it was working on, and
+`run_sweep(..., resume=True)` continues it after checking that the metadata match. The
+computation of a value depends only on its parameters and the carried state, which the file
+holds to full precision, so a resumed sweep writes the same lines as an uninterrupted one
+(apart from the timing field `elapsed_s`).
+
+The first value starts from `SweepSpec.state`, or from the table's start state, approached by
+continuation from Table I when that falls (`gait.find_gait`). A fall is recorded and ends the
+sweep unless `on_fall = "continue"`, in which case the next value starts again from the last
+state that walked.
+
+Independent sweeps run in parallel processes (`run_sweeps`), each with its own Simulator.
+"""
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import platform
+import queue as queue_mod
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
+
+from pvpdw_cosim.harness.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
+                                      Gait, find_gait, full_params, settle)
+from pvpdw_cosim.harness.progress import Progress
+from pvpdw_cosim.model.variables import load
+
+FORMAT = "pvpdw-sweep/1"
+TIMING_FIELDS = ("elapsed_s", "created")
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """One sweep: `param` from `start` to `stop` (either direction) in steps of `step` > 0."""
+
+    param: str
+    start: float
+    stop: float
+    step: float
+    fixed: Mapping[str, float] = field(default_factory=dict)
+    transient: int = DEFAULT_TRANSIENT
+    record: int = DEFAULT_RECORD
+    tol: float = SIM_TOL
+    period_tol: float = PERIOD_TOL
+    on_fall: str = "stop"
+    state: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fixed", dict(sorted((k, float(v)) for k, v in self.fixed.items())))
+        if self.state is not None:
+            object.__setattr__(self, "state", tuple(float(s) for s in self.state))
+        self.validate()
+
+    def validate(self) -> None:
+        names = load().names("parameter")
+        for name in [self.param, *self.fixed]:
+            if name not in names:
+                raise ValueError(f"unknown parameter {name!r}; parameters are: {', '.join(names)}")
+        if self.param in self.fixed:
+            raise ValueError(f"{self.param} is swept and cannot also be fixed")
+        for label, x in (("from", self.start), ("to", self.stop), ("step", self.step)):
+            if not math.isfinite(x):
+                raise ValueError(f"--{label} must be a finite number, got {x}")
+        if not self.step > 0:
+            raise ValueError(f"--step must be positive, got {_fmt(self.step)} "
+                             "(the direction comes from --from and --to)")
+        if self.start == self.stop:
+            raise ValueError(f"empty range: --from and --to are both {_fmt(self.start)}")
+        if self.step > abs(self.stop - self.start) * (1 + 1e-9):
+            raise ValueError(f"empty range: --step {_fmt(self.step)} is larger than the range "
+                             f"{_fmt(self.start)} .. {_fmt(self.stop)}")
+        if self.transient < 0 or self.record < 2:
+            raise ValueError(f"need --transient >= 0 and --record >= 2, got {self.transient} "
+                             f"and {self.record}")
+        if self.on_fall not in ("stop", "continue"):
+            raise ValueError(f"on_fall must be stop or continue, got {self.on_fall!r}")
+        if self.state is not None and (len(self.state) != 4
+                                       or not all(math.isfinite(s) for s in self.state)):
+            raise ValueError(f"the start state needs 4 finite numbers, got {self.state}")
+        for v in (self.values()[0], self.values()[-1]):  # ranges are checked at both ends
+            full_params(self.params_at(v))
+
+    def values(self) -> list[float]:
+        n = int(math.floor(abs(self.stop - self.start) / self.step + 1e-9))
+        sign = 1.0 if self.stop > self.start else -1.0
+        return [round(self.start + sign * i * self.step, 12) + 0.0 for i in range(n + 1)]
+
+    def params_at(self, value: float) -> dict[str, float]:
+        return dict(self.fixed) | {self.param: value}
+
+    @property
+    def name(self) -> str:
+        fixed = "".join(f"_{k}={_fmt(v)}" for k, v in self.fixed.items())
+        return f"sweep_{self.param}_{_fmt(self.start)}..{_fmt(self.stop)}_by_{_fmt(self.step)}{fixed}"
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={_fmt(v)}" for k, v in self.fixed.items()) or self.param
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["fixed"] = dict(self.fixed)
+        d["state"] = list(self.state) if self.state is not None else None
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "SweepSpec":
+        return cls(**{k: (tuple(v) if k == "state" and v is not None else v) for k, v in d.items()})
+
+
+def paths(out_dir: str | Path, spec: SweepSpec) -> tuple[Path, Path]:
+    out = Path(out_dir)
+    return out / f"{spec.name}.meta.json", out / f"{spec.name}.jsonl"
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("pvpdw-cosim", "fmpy", "numpy", "casadi", "matplotlib"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def fmu_info(fmu_path: str | Path) -> dict:
+    import fmpy
+    md = fmpy.read_model_description(str(fmu_path))
+    return {"guid": md.guid, "model": md.modelName, "fmi_version": md.fmiVersion}
+
+
+def make_meta(spec: SweepSpec, fmu_path: str | Path) -> dict:
+    values = spec.values()
+    return {"format": FORMAT, "name": spec.name, "spec": spec.to_dict(),
+            "params": full_params(spec.params_at(values[0])), "n_values": len(values),
+            "fmu": fmu_info(fmu_path), "versions": versions(),
+            "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+
+
+def read_records(data_path: str | Path, repair: bool = False) -> list[dict]:
+    """The complete lines of a sweep file; with `repair`, cut a partly written last line."""
+    data_path = Path(data_path)
+    if not data_path.exists():
+        return []
+    raw = data_path.read_bytes()
+    records, good = [], 0
+    for line in raw.splitlines(keepends=True):
+        if not line.endswith(b"\n"):
+            break
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+        good += len(line)
+    if good != len(raw):
+        if not repair:
+            raise ValueError(f"{data_path}: line {len(records) + 1} is incomplete "
+                             "(an interrupted sweep; resume it)")
+        with open(data_path, "r+b") as f:
+            f.truncate(good)
+    return records
+
+
+def load_sweep(meta_path: str | Path) -> tuple[dict, list[dict]]:
+    """(metadata, records) of a sweep, from its .meta.json (the .jsonl sits next to it)."""
+    meta_path = Path(meta_path)
+    meta = json.loads(meta_path.read_text())
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{meta_path} is not a sweep file of format {FORMAT}")
+    data = meta_path.with_name(meta_path.name.removesuffix(".meta.json") + ".jsonl")
+    return meta, read_records(data)
+
+
+def find_sweeps(sweep_dir: str | Path) -> list[tuple[dict, list[dict]]]:
+    return [load_sweep(p) for p in sorted(Path(sweep_dir).glob("*.meta.json"))]
+
+
+def prepare(spec: SweepSpec, out_dir: str | Path, fmu_path: str | Path, resume: bool) -> int:
+    """Write the metadata, or check it against an existing sweep; return the values done."""
+    meta_path, data_path = paths(out_dir, spec)
+    meta = make_meta(spec, fmu_path)
+    if meta_path.exists() or data_path.exists():
+        if not resume:
+            raise ValueError(f"{meta_path} exists; add --resume to continue it, or choose "
+                             "another --out")
+        if not meta_path.exists():
+            raise ValueError(f"{data_path} has no metadata file {meta_path.name}; cannot resume")
+        old = json.loads(meta_path.read_text())
+        for key in ("format", "spec", "params", "n_values"):
+            if old.get(key) != meta[key]:
+                raise ValueError(f"cannot resume {meta_path.name}: its {key!r} differs from "
+                                 "this sweep's")
+        if old["fmu"]["guid"] != meta["fmu"]["guid"]:
+            raise ValueError(f"cannot resume {meta_path.name}: it was made with FMU "
+                             f"{old['fmu']['guid']}, this is {meta['fmu']['guid']}")
+        if old.get("versions") != meta["versions"]:
+            changed = [k for k in meta["versions"] if old.get("versions", {}).get(k) != meta["versions"][k]]
+            print(f"pvpdw: warning: resuming {meta_path.name} with other package versions "
+                  f"({', '.join(changed)})", file=sys.stderr)
+        records = read_records(data_path, repair=True)
+        values = spec.values()
+        for j, r in enumerate(records):
+            if r.get("i") != j or r.get("value") != values[j]:
+                raise ValueError(f"{data_path}: line {j + 1} is not value {j} of this sweep")
+        return len(records)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    tmp = meta_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(meta, indent=1) + "\n")
+    os.replace(tmp, meta_path)
+    data_path.touch()
+    return 0
+
+
+def make_record(i: int, value: float, g: Gait, elapsed: float) -> dict:
+    spread = g.spread if math.isfinite(g.spread) else None
+    return {"i": i, "value": value, "period": g.period, "spread": spread, "fell": g.fell,
+            "reason": g.reason, "n_steps": g.n_steps, **g.cycle,
+            "steps": columns(g.steps), "notes": g.notes,
+            "elapsed_s": round(elapsed, 4)}
+
+
+def columns(steps: Sequence[Mapping]) -> dict[str, list]:
+    """Per-step records as columns: {key: [value of step 1, step 2, ...]}."""
+    keys = list(steps[0]) if steps else []
+    return {k: [list(s[k]) if isinstance(s[k], tuple) else s[k] for s in steps] for k in keys}
+
+
+def rows(cols: Mapping[str, Sequence]) -> list[dict]:
+    """The inverse of `columns`."""
+    n = len(next(iter(cols.values()), []))
+    return [{k: cols[k][j] for k in cols} for j in range(n)]
+
+
+def is_finished(spec: SweepSpec, records: Sequence[dict]) -> bool:
+    if len(records) >= len(spec.values()):
+        return True
+    return bool(records) and records[-1]["fell"] and spec.on_fall == "stop"
+
+
+def carried_state(records: Sequence[dict]) -> tuple[float, ...] | None:
+    """The last post-impact state of the last value that walked."""
+    for r in reversed(records):
+        if not r["fell"] and r["steps"]:
+            return tuple(r["steps"]["state_plus"][-1])
+    return None
+
+
+Report = Callable[[int, int, dict], None]
+
+
+def continue_sweep(spec: SweepSpec, out_dir: str | Path, sim, report: Report | None = None) -> list[dict]:
+    """Compute the values not yet in the sweep file (after `prepare`); return all records."""
+    meta_path, data_path = paths(out_dir, spec)
+    records = read_records(data_path, repair=True)
+    values = spec.values()
+    state = carried_state(records)
+    with open(data_path, "a") as f:
+        for i in range(len(records), len(values)):
+            if is_finished(spec, records):
+                break
+            t0 = time.perf_counter()
+            params = spec.params_at(values[i])
+            if state is None:
+                g = find_gait(sim, params, spec.state, spec.transient, spec.record,
+                              approach="auto" if spec.state is None else "never",
+                              tol=spec.tol, period_tol=spec.period_tol)
+            else:
+                g = settle(sim, params, state, spec.transient, spec.record, spec.tol,
+                           spec.period_tol)
+            rec = make_record(i, values[i], g, time.perf_counter() - t0)
+            f.write(json.dumps(rec) + "\n")
+            f.flush()
+            records.append(rec)
+            if not g.fell:
+                state = g.state
+            if report:
+                report(i + 1, len(values), rec)
+    return records
+
+
+def run_sweep(spec: SweepSpec, out_dir: str | Path, resume: bool = False, sim=None,
+              report: Report | None = None) -> list[dict]:
+    """Run (or resume) one sweep in this process; return its records."""
+    from pvpdw_cosim.simulate import Simulator
+    own = sim is None
+    sim = sim or Simulator()
+    try:
+        prepare(spec, out_dir, sim.path, resume)
+        return continue_sweep(spec, out_dir, sim, report)
+    finally:
+        if own:
+            sim.close()
+
+
+# ---------------------------------------------------------------------------- summaries
+def _period_text(p: int | None) -> str:
+    return "aperiodic" if p is None else f"period {p}"
+
+
+def transitions(records: Sequence[dict]) -> list[tuple[float, str]]:
+    """(value, what starts there): each change of period along the sweep, and falls."""
+    out: list[tuple[float, str]] = []
+    last = object()
+    for r in records:
+        what = "fell" if r["fell"] else _period_text(r["period"])
+        if what != last:
+            out.append((r["value"], what))
+            last = what
+    return out
+
+
+def first_doubling(records: Sequence[dict]) -> float | None:
+    """The first value with a period above 1 after a 1-period gait (None if there is none)."""
+    seen_one = False
+    for r in records:
+        if r["fell"]:
+            continue
+        if r["period"] == 1:
+            seen_one = True
+        elif seen_one and r["period"] is not None and r["period"] >= 2:
+            return r["value"]
+    return None
+
+
+def doubling_bracket(records: Sequence[dict]) -> tuple[float | None, float | None]:
+    """(last 1-period value, first value with a period >= 2 after it): the first doubling
+    lies between them; values in between did not settle (see gait.detect_period)."""
+    last_one = None
+    for r in records:
+        if r["fell"]:
+            continue
+        if r["period"] == 1:
+            last_one = r["value"]
+        elif last_one is not None and r["period"] is not None and r["period"] >= 2:
+            return last_one, r["value"]
+    return last_one, None
+
+
+def fall_value(records: Sequence[dict]) -> float | None:
+    return next((r["value"] for r in records if r["fell"]), None)
+
+
+def summary(spec: SweepSpec, records: Sequence[dict]) -> str:
+    parts = [f"{_fmt(v)}: {w}" for v, w in transitions(records)]
+    return f"{spec.name}: {len(records)} values; " + ("; ".join(parts) or "nothing done")
+
+
+# ---------------------------------------------------------------------------- parallel
+_SIM = None
+
+
+def _worker_sim(fmu_path: str):
+    global _SIM
+    if _SIM is None:
+        from pvpdw_cosim.simulate import Simulator
+        _SIM = Simulator(fmu_path)
+    return _SIM
+
+
+def _worker(jobs: list[tuple[int, dict]], out_dir: str, fmu_path: str, queue) -> None:
+    try:
+        sim = _worker_sim(fmu_path)
+        for idx, spec_dict in jobs:
+            spec = SweepSpec.from_dict(spec_dict)
+            report = lambda done, n, rec, idx=idx: queue.put(("progress", idx, done, _brief(spec, rec)))
+            recs = continue_sweep(spec, out_dir, sim, report)
+            queue.put(("done", idx, len(recs), ""))
+    except BaseException as e:  # report, then end this worker
+        queue.put(("error", -1, 0, f"{type(e).__name__}: {e}"))
+
+
+def _brief(spec: SweepSpec, rec: dict) -> str:
+    what = "fell" if rec["fell"] else ("p?" if rec["period"] is None else f"p{rec['period']}")
+    return f"{spec.param}={_fmt(rec['value'])} {what}"
+
+
+def run_sweeps(specs: Sequence[SweepSpec], out_dir: str | Path, resume: bool = False,
+               jobs: int | None = None, progress: bool = True, fmu_path=None) -> list[list[dict]]:
+    """Run independent sweeps, in parallel processes when there are several; return records.
+
+    All metadata are written (or checked, with `resume`) before any work starts, so a bad
+    request fails at once. Progress goes to stderr.
+    """
+    from pvpdw_cosim.fmu import ensure_fmu
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise ValueError("the same sweep is requested twice")
+    fmu_path = str(fmu_path or ensure_fmu())
+    done = [prepare(s, out_dir, fmu_path, resume) for s in specs]
+    todo = [i for i, s in enumerate(specs)
+            if not is_finished(s, read_records(paths(out_dir, s)[1]))]
+    bar = Progress([s.label for s in specs], [len(s.values()) for s in specs], enabled=progress)
+    for i in range(len(specs)):
+        bar.done[i] = done[i]
+        if i not in todo:
+            bar.totals[i] = done[i]
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
+    try:
+        if jobs == 1:
+            from pvpdw_cosim.simulate import Simulator
+            if todo:
+                with Simulator(fmu_path) as sim:
+                    for i in todo:
+                        report = lambda d, n, rec, i=i: bar.update(i, d, _brief(specs[i], rec))
+                        recs = continue_sweep(specs[i], out_dir, sim, report)
+                        bar.finish(i, _brief(specs[i], recs[-1]) if recs else "")
+        else:
+            _run_parallel(specs, todo, out_dir, fmu_path, jobs, bar)
+    finally:
+        bar.close()
+    return [read_records(paths(out_dir, s)[1]) for s in specs]
+
+
+def _run_parallel(specs, todo, out_dir, fmu_path, jobs, bar) -> None:
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    shares: list[list[tuple[int, dict]]] = [[] for _ in range(jobs)]
+    for k, i in enumerate(todo):
+        shares[k % jobs].append((i, specs[i].to_dict()))
+    procs = [ctx.Process(target=_worker, args=(share, str(out_dir), fmu_path, queue), daemon=True)
+             for share in shares]
+    for p in procs:
+        p.start()
+    remaining, errors = len(todo), []
+    try:
+        while remaining and not errors:
+            try:
+                kind, idx, done, text = queue.get(timeout=0.5)
+            except queue_mod.Empty:  # check that the workers are alive
+                if not any(p.is_alive() for p in procs):
+                    dead = [p.exitcode for p in procs if p.exitcode]
+                    errors.append(f"a sweep process ended unexpectedly (exit codes {dead})")
+                continue
+            if kind == "progress":
+                bar.update(idx, done, text)
+            elif kind == "done":
+                bar.finish(idx, bar.text[idx])
+                remaining -= 1
+            else:
+                errors.append(text)
+    finally:
+        for p in procs:
+            if p.is_alive() and (errors or remaining):
+                p.terminate()
+            p.join()
+    if errors:
+        raise RuntimeError("; ".join(errors))
