@@ -548,7 +548,13 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
                               fmi2Boolean loggingOn) {
     Model *m;
     (void)resources; (void)visible;
-    if (!functions || !functions->allocateMemory || !functions->freeMemory) return NULL;
+    if (!functions) return NULL; /* no logger to tell */
+    if (!functions->allocateMemory || !functions->freeMemory) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
+                              "fmi2Instantiate: the allocateMemory and freeMemory callbacks are required");
+        return NULL;
+    }
     if (!guid || strcmp(guid, MODEL_GUID) != 0) {
         if (functions->logger)
             functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
@@ -562,7 +568,12 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         return NULL;
     }
     m = (Model *)functions->allocateMemory(1, sizeof(Model));
-    if (!m) return NULL;
+    if (!m) {
+        if (functions->logger)
+            functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
+                              "fmi2Instantiate: out of memory");
+        return NULL;
+    }
     memset(m, 0, sizeof *m);
     m->cb = *functions;
     snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : "pvpdw_biped");
@@ -724,7 +735,8 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     (void)value;
     if (!check_state(m, "fmi2SetInteger", ST_ANY)) return fmi2Error;
     for (size_t i = 0; i < n; i++) {
-        if (!vr || !vr_ok(m, "fmi2SetInteger", vr[i], N_INTEGER)) return fmi2Error;
+        if (!vr) return FAIL(m, "fmi2SetInteger: null array");
+        if (!vr_ok(m, "fmi2SetInteger", vr[i], N_INTEGER)) return fmi2Error;
         return FAIL(m, "fmi2SetInteger: %s is an output and cannot be set", INTEGER_NAME[vr[i]]);
     }
     return fmi2OK;
@@ -833,11 +845,14 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
     Model *m = (Model *)c;
     SerialHeader h;
+    char guid[sizeof h.guid];
     if (!check_state(m, "fmi2DeSerializeFMUstate", ST_ANY)) return fmi2Error;
     if (!bytes || !state) return FAIL(m, "fmi2DeSerializeFMUstate: null pointer");
     if (size != sizeof h + STATE_BYTES) return FAIL(m, "fmi2DeSerializeFMUstate: %zu bytes is not a state of this FMU", size);
     memcpy(&h, bytes, sizeof h);
-    if (h.magic != SERIAL_MAGIC || h.bytes != STATE_BYTES || strncmp(h.guid, MODEL_GUID, sizeof h.guid) != 0)
+    memset(guid, 0, sizeof guid); /* the whole field, zero padding included, as written */
+    snprintf(guid, sizeof guid, "%s", MODEL_GUID);
+    if (h.magic != SERIAL_MAGIC || h.bytes != STATE_BYTES || memcmp(h.guid, guid, sizeof guid) != 0)
         return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (GUID %s)", MODEL_GUID);
     if (h.checksum != fnv1a((const unsigned char *)bytes + sizeof h, STATE_BYTES) ||
         !state_plausible(bytes + sizeof h))
