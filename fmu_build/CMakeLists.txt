@@ -5,7 +5,11 @@ cmake_minimum_required(VERSION 3.13)
 project(pvpdw_biped C)
 
 set(MODEL_IDENTIFIER pvpdw_biped CACHE STRING "FMI modelIdentifier (name of the shared library)")
-option(PVPDW_BUILD_EXAMPLE "also build the example co-simulation driver" OFF)
+# The example is built whenever example_cosim.c is in the tree (`pvpdw export-c` puts it
+# there; the FMU build tree has no example). The stress driver is for the memory and
+# thread checks (tests/test_memcheck.py).
+option(PVPDW_BUILD_EXAMPLE "also build the example co-simulation driver" ON)
+option(PVPDW_BUILD_STRESS "also build the stress driver (cycles, instances, threads)" OFF)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
@@ -27,5 +31,15 @@ if(PVPDW_BUILD_EXAMPLE AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/example_cosim.c)
   target_link_libraries(example_cosim PRIVATE ${MODEL_IDENTIFIER})
   if(NOT MSVC)
     target_link_libraries(example_cosim PRIVATE m)
+  endif()
+endif()
+
+if(PVPDW_BUILD_STRESS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/stress_cosim.c)
+  find_package(Threads REQUIRED)
+  add_executable(stress_cosim stress_cosim.c)
+  target_include_directories(stress_cosim PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(stress_cosim PRIVATE ${MODEL_IDENTIFIER} Threads::Threads)
+  if(NOT MSVC)
+    target_link_libraries(stress_cosim PRIVATE m)
   endif()
 endif()
