@@ -1,0 +1,91 @@
+"""Source FMU: `build-fmu --with-sources` ships the C sources, and `fmpy compile` on a copy
+without binaries/ rebuilds an FMU that simulates like the original."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import zipfile
+import xml.etree.ElementTree as ET
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from pvpdw_cosim.cli import main
+from pvpdw_cosim.simulate import Simulator
+
+BINARY = f"binaries/{fmpy.platform}/pvpdw_biped{fmpy.sharedLibraryExtension}"
+
+
+@pytest.fixture(scope="module")
+def source_fmu(tmp_path_factory):
+    out = tmp_path_factory.mktemp("srcfmu") / "pvpdw_biped.fmu"
+    assert main(["build-fmu", "--with-sources", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def rebuilt(source_fmu, tmp_path_factory):
+    """A copy without binaries/, compiled by `fmpy compile` (its own CMake project)."""
+    out = tmp_path_factory.mktemp("rebuilt") / "pvpdw_biped.fmu"
+    with zipfile.ZipFile(source_fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            if not info.filename.startswith("binaries/"):
+                dst.writestr(info, src.read(info))
+    with zipfile.ZipFile(out) as z:
+        assert not any(n.startswith("binaries/") for n in z.namelist())
+    r = subprocess.run([sys.executable, "-m", "fmpy.cli", "compile", "--all-warnings", "--warning-as-error", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return out
+
+
+def test_sources_listed_and_present(source_fmu):
+    with zipfile.ZipFile(source_fmu) as z:
+        names = set(z.namelist())
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    for iface in ("ModelExchange", "CoSimulation"):
+        files = [f.get("name") for f in root.find(iface).find("SourceFiles")]
+        assert files == ["pvpdw_biped_all.c"], files
+        for f in files:
+            assert f"sources/{f}" in names
+    for header in ("fmi2Functions.h", "model_vars.h", "pvpdw_model.h", "pvpdw_model.c", "fmi2_biped.c"):
+        assert f"sources/{header}" in names, header
+    assert BINARY in names
+    assert validate_fmu(str(source_fmu)) == []
+
+
+def test_fmpy_compile_rebuilds_a_working_fmu(rebuilt, source_fmu):
+    with zipfile.ZipFile(rebuilt) as z:
+        assert BINARY in z.namelist()
+    assert validate_fmu(str(rebuilt)) == []
+    with Simulator(source_fmu) as a, Simulator(rebuilt) as b:
+        ra, rb = a.run_steps(10), b.run_steps(10)
+    assert len(ra.steps) == len(rb.steps) == 10
+    for key in ("t_impact", "alpha", "T", "dX", "SR", "impulse_y"):
+        assert np.max(np.abs(ra.column(key) - rb.column(key))) < 1e-12, key
+
+
+def test_rebuilt_binary_exports_only_fmi2_functions(rebuilt, tmp_path):
+    nm = shutil.which("nm")
+    if nm is None or not sys.platform.startswith("linux"):
+        pytest.skip("symbol table check needs GNU nm on Linux")
+    with zipfile.ZipFile(rebuilt) as z:
+        z.extract(BINARY, tmp_path)
+    out = subprocess.run([nm, "-D", "--defined-only", str(tmp_path / BINARY)], capture_output=True,
+                         text=True, check=True).stdout
+    symbols = [line.split()[-1] for line in out.splitlines() if line.split()[1:2] in (["T"], ["D"], ["B"], ["R"])]
+    assert len(symbols) == 44, symbols   # the 44 functions of FMI 2.0 ME + CS
+    assert all(s.startswith("fmi2") for s in symbols), [s for s in symbols if not s.startswith("fmi2")]
+
+
+def test_rebuilt_fmu_model_exchange_through_fmpy(rebuilt, sim):
+    """The other interface of the rebuilt binary: fmpy's CVode with event location."""
+    res = fmpy.simulate_fmu(str(rebuilt), fmi_type="ModelExchange", stop_time=3.0, output_interval=0.01,
+                            relative_tolerance=1e-8, output=["step_count", "t_impact_last"], validate=False)
+    ref = sim.run_steps(2)
+    assert res["step_count"][-1] == 2
+    t_me = np.unique(res["t_impact_last"][~np.isnan(res["t_impact_last"])])
+    assert np.max(np.abs(t_me - ref.column("t_impact"))) < 1e-5
