@@ -1,0 +1,137 @@
+"""Robustness of the FMI layer: random sequences of FMI calls, run in a subprocess so that a
+crash or a hang is a test failure and not a dead pytest; and the basics of conformance.
+
+The fixed seed always runs; PVPDW_FUZZ_SEED=<n> adds a run with that seed.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from ctypes import byref
+
+import fmpy
+import pytest
+from fmpy.validation import validate_fmu
+
+from pvpdw_cosim.export.fuzz import DEFAULT_SEED, SEED_ENV
+
+N_CALLS = 20000
+SEEDS = [DEFAULT_SEED] + ([int(os.environ[SEED_ENV])] if os.environ.get(SEED_ENV) else [])
+
+
+def run_fuzzer(fmu_path, seed, calls=N_CALLS, library=None, env=None) -> dict:
+    cmd = [sys.executable, "-m", "pvpdw_cosim.export.fuzz", "--fmu", str(fmu_path), "--seed", str(seed),
+           "--calls", str(calls)]
+    if library:
+        cmd += ["--library", str(library)]
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the fuzzer (seed {seed}) hung: no result after 300 s")
+    if r.returncode < 0:
+        pytest.fail(f"the fuzzer (seed {seed}) crashed with signal {-r.returncode}:\n{r.stderr[-3000:]}")
+    try:
+        summary = json.loads(r.stdout)
+    except json.JSONDecodeError:
+        pytest.fail(f"the fuzzer (seed {seed}) ended with code {r.returncode} and no summary:\n{r.stderr[-3000:]}")
+    assert r.returncode == (1 if summary["n_violations"] else 0)
+    return summary
+
+
+def check_summary(s: dict) -> None:
+    assert s["n_violations"] == 0, "\n".join(s["violations"])
+    assert s["calls"] >= 10_000
+    assert s["functions_called"] == s["functions"] == 44
+    st = s["statuses"]
+    errors = sum(v.get("error", 0) for v in st.values())
+    assert errors > 0.2 * s["calls"], "the fuzzer should reach the error paths often"
+    # ... and the working paths too
+    n = s["calls"] / 10_000
+    assert st["fmi2DoStep"].get("ok", 0) > 100 * n
+    assert st["fmi2GetDerivatives"].get("ok", 0) > 5 * n
+    assert st["fmi2DeSerializeFMUstate"].get("ok", 0) > 10 * n
+    assert st["fmi2DeSerializeFMUstate"].get("error", 0) > 10 * n
+    assert s["slowest_call"]["seconds"] < 5.0
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_fuzz_fmi_calls(fmu_path, seed):
+    check_summary(run_fuzzer(fmu_path, seed))
+
+
+def test_fuzz_under_address_sanitizer(fmu_path):
+    """The same calls against a build with AddressSanitizer + UBSan: no hidden invalid access."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("LD_PRELOAD of the sanitizer runtimes is Linux-only")
+    rt = [subprocess.run(["gcc", f"-print-file-name={lib}"], capture_output=True, text=True).stdout.strip()
+          for lib in ("libasan.so", "libubsan.so")]
+    if not all(os.path.isabs(p) and os.path.exists(p) for p in rt):
+        pytest.skip(f"gcc's sanitizer runtimes are not installed ({rt})")
+    from pvpdw_cosim.export.ctree import ensure_build
+    lib = ensure_build("asan")["library"]
+    env = dict(os.environ, LD_PRELOAD=":".join(rt), ASAN_OPTIONS="detect_leaks=0:halt_on_error=1",
+               UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1")
+    check_summary(run_fuzzer(fmu_path, DEFAULT_SEED + 1, library=lib, env=env))
+
+
+def test_the_checker_can_fail(fmu_path):
+    """An error whose message is lost, and a status that is no fmi2Status, are violations."""
+    from ctypes import c_int
+    from pvpdw_cosim.export import fuzz
+    fz = fuzz.Fuzzer(fmu_path, seed=1)
+    while not fz.instances:
+        fz.a_instantiate()
+    inst = fz.instances[0]
+    real = fz.fn["fmi2DoStep"]
+
+    def swallowed(*args):        # the real call (an error: not initialized), its message lost
+        status = real(*args)
+        fz.messages.clear()
+        return status
+
+    def invalid(*args):
+        return 7
+
+    for fake in (swallowed, invalid):
+        fake.restype = c_int
+        fz.fn["fmi2DoStep"] = fake
+        fz.violations.clear()
+        fz.call("fmi2DoStep", inst, 0.0, 0.1, 1)
+        assert len(fz.violations) == 1, fake.__name__
+    fz.fn["fmi2DoStep"] = real
+    fz.violations.clear()
+    assert fz.call("fmi2DoStep", inst, 0.0, 0.1, 1) == fuzz.ERROR and fz.violations == []
+    fz.call("fmi2FreeInstance", inst)
+
+
+# ---------------------------------------------------------------------------- conformance basics
+def test_model_description_passes_fmpy_validate(fmu_path):
+    assert validate_fmu(str(fmu_path)) == []
+    r = subprocess.run([sys.executable, "-m", "fmpy.cli", "validate", str(fmu_path)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_wrong_guid_returns_null_with_a_message(fmu_path):
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    from fmpy import calloc, free
+    from fmpy.logging import addLoggerProxy
+    md = fmpy.read_model_description(str(fmu_path))
+    unzip = fmpy.extract(str(fmu_path))
+    messages = []
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append((status, msg.decode())))
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(cb))
+    wrong = "{00000000-1111-2222-3333-444444444444}"
+    fmu = FMU2Slave(guid=wrong, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        fmu.instantiate(callbacks=cb)
+    assert any(status == 3 and wrong in msg and md.guid in msg for status, msg in messages), messages
+    ok = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
+    ok.instantiate(callbacks=cb)
+    ok.freeInstance()
