@@ -800,7 +800,7 @@ def row_sweep_one(ctx: Context, tol: float | None = None) -> Row:
     return Row(key, label, median(times), "run", n_rhs=n_rhs,
                repeats=times, note=f"{how}; {_sweep_summary(records)}; ~{n_steps} steps, tol {tol:g}; "
                                    f"Simulator already open; CPU {median(cpu):.2f} s",
-               extra={"harness": sweep is not None})
+               extra={"harness": sweep is not None, "cpu": median(cpu)})
 
 
 def _transitions(records: list[dict]) -> list[tuple[float, str]]:
@@ -953,6 +953,7 @@ def row_continuation(ctx: Context, codegen: bool = False) -> Row:
 
     times, (br, mults) = wall_repeats(trace_once, ctx.sizes.periodic_repeats)
     cpu_note = _cpu_note()
+    cpu = median(LAST_CPU)
     system.correct = counted_correct
     try:
         br, mults = trace_once()
@@ -964,7 +965,8 @@ def row_continuation(ctx: Context, codegen: bool = False) -> Row:
     return Row(key, label, median(times), "run", n_rhs=iters[0] * n_col + pts * n_col, repeats=times,
                note=f"periodic.continuation.trace from Table I toward l_T = -0.3, ds_max 0.0075: {pts} points "
                     f"to l_T = {br.points[-1].param:.3f} ({br.end}), {iters[0]} Newton its; "
-                    f"bifurcations: {bifs}; system built in {build:.2f} s (not timed){cpu_note}")
+                    f"bifurcations: {bifs}; system built in {build:.2f} s (not timed){cpu_note}",
+               extra={"cpu": cpu})
 
 
 # ============================================================================ accuracy check
@@ -1049,14 +1051,15 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
     s1, s2 = rows.get("sweep-1p"), rows.get("sweep-2p")
     s3 = rows.get("sweep-1p-1e-08")
     best = min((r for r in (s1, s2) if r and r.seconds), key=lambda r: r.seconds, default=None)
-    text = " / ".join(f"{r.seconds:.2f} s ({r.key[6:]})" for r in (s1, s2, s3) if r and r.seconds)
+    text = " / ".join(f"{r.seconds:.2f} s ({r.key[6:]}" + (f", CPU {r.extra['cpu']:.2f} s" if "cpu" in r.extra else "")
+                      + ")" for r in (s1, s2, s3) if r and r.seconds)
     out.append(("R = 0.3 l_T sweep < 2 s (at the harness's default tol)", text or "n/a",
                 None if best is None else best.seconds < 2.0))
     c = rows.get("continuation")
     cg = rows.get("continuation-cg")
     out.append(("continuation, 80 points with multipliers < 5 s",
-                "n/a" if not c or c.seconds is None else f"{c.seconds:.2f} s"
-                + ("" if not cg or cg.seconds is None else f" (codegen {cg.seconds:.2f} s)"),
+                "n/a" if not c or c.seconds is None else f"{c.seconds:.2f} s (CPU {c.extra.get('cpu', math.nan):.2f} s)"
+                + ("" if not cg or cg.seconds is None else f"; codegen {cg.seconds:.2f} s"),
                 None if not c or c.seconds is None else c.seconds < 5.0))
     return out
 
