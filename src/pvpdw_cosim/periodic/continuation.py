@@ -171,7 +171,7 @@ class Settings:
     ds_min: float = 1e-6
     ds_max: float = 0.04
     max_points: int = 400
-    tol: float = 1e-7         # location tolerance in the parameter
+    tol: float = 1e-8         # location tolerance in the parameter
     min_cos: float = 0.95     # reject steps that turn the tangent more than this
     max_step_gain: float = 1e6    # end the branch where a step Jacobian's norm exceeds this
 
@@ -225,7 +225,9 @@ def locate(system: BranchSystem, pb: np.ndarray, a: BranchPoint, b: BranchPoint,
             hi = (s, f, best)
             lo = (lo[0], lo[1] / 2, lo[2]) if side == 1 else lo
             side = 1
-    return lo[2] if discrete else best
+    if discrete:
+        return lo[2]
+    return min((lo[2], hi[2], best), key=lambda pt: abs(fn(pt)))
 
 
 def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tuple[float, float],
