@@ -36,7 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from ctypes import POINTER, byref, c_double, c_int, c_long, c_uint, c_void_p, cast
+from ctypes import byref, c_double, c_int, c_uint, c_void_p
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
