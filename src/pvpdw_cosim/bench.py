@@ -11,18 +11,18 @@ evaluations can be told apart, then the targets with a pass/miss mark:
                  the extracted FMU binary), clock_gettime(CLOCK_PROCESS_CPUTIME_ID)
     scipy-numpy  solve_ivp (RK45, rtol = atol = 1e-8) with an event, the RHS and the heel
                  strike hand-written in numpy below -- the way a researcher would first write it
-    scipy-casadi the same with biped's CasADi ode Function as the RHS
+    scipy-casadi the same with biped's CasADi ode Function as the RHS (-buf: through
+                 Function.buffer)
     cvodes       casadi.integrator (CVODES) on biped's ode over one stance phase of fixed
                  duration T (no event)
   task rows (wall time)
     sweep-1p/2p  the l_T sweep for R = 0.3 (l_T = -0.3 ... fall, 0.01 apart, 300 transient +
-                 32 recorded steps per value), one process and two
+                 32 recorded steps per value), one process and two; and at tol 1e-8
     fixed-point  the 1-period gait from a cold guess (periodic package)
     continuation the 1-period branch in l_T, 80 points with multipliers (periodic package)
 
-The FMU counts its RHS evaluations in the instance (Integrator.n_rhs) but does not expose
-them; this module reads the counter out of the FMU state (fmi2GetFMUstate copies the
-instance), at an offset found by compiling a two-line C program against the same sources.
+RHS evaluations of the FMU come from its diagnostic Integer output `rhs_evaluations`; the
+work a rollback (fmi2SetFMUstate) undoes is read before the rollback and added back.
 """
 from __future__ import annotations
 
