@@ -6,10 +6,14 @@ from __future__ import annotations
 
 import re
 import shutil
+import sys
 
 import pytest
 
 from pvpdw_cosim.export import memcheck
+
+# the stress driver uses POSIX threads and barriers; the sanitizer flags are GCC/Clang's
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the memory checks run on Linux")
 
 CYCLES = 1000
 THREADS = 8
