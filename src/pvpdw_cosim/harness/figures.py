@@ -248,7 +248,8 @@ def fig7(sim, out: Path, opts: FigureOptions) -> Path:
     s, p = run.series, g.params
     fig, ax = plt.subplots(figsize=(11.5, 6.6))
     ax.plot(s["x_hip"], s["y_hip"], color="0.4", lw=0.8, ls=":", label="hip path")
-    # postures at the heel strikes: the first sample, then the first sample after each strike
+    # postures at the heel strikes: the first sample (at a strike), then the first sample
+    # after each strike (within one sampling interval, 0.01 s)
     hits = [0] + [i for i in range(1, len(s["time"])) if s["step_count"][i] != s["step_count"][i - 1]]
     steps = run.steps
     x0 = s["x_hip"][0]
@@ -275,11 +276,9 @@ def fig7(sim, out: Path, opts: FigureOptions) -> Path:
                 "alternating $\\alpha$, one step length (Eq. 28)", -0.38)
     ax.set_ylim(top=top + 0.25)
     fig.tight_layout()
-    write_csv(out / "fig7.csv", ["step", "alpha_prev", "alpha", "T", "dX", "dE", "v", "SR",
-                                 "hip_travel"],
+    write_csv(out / "fig7.csv", ["step", "alpha_prev", "alpha", "T", "dX", "dE", "v", "SR"],
               ([k + 1, st["alpha_prev"], st["alpha"], st["T"], st["dX"], st["dE"], st["v"],
-                st["SR"], s["x_hip"][hits[k + 1]] - s["x_hip"][hits[k]] if k + 1 < len(hits) else ""]
-               for k, st in enumerate(steps)))
+                st["SR"]] for k, st in enumerate(steps)))
     return _save(fig, out / "fig7.png")
 
 
@@ -466,7 +465,9 @@ def make_figures(out: str | Path, which: Sequence[str] = ("fig4", "fig5", "fig6"
             for name in needs_sim:
                 if name == "anim":
                     from pvpdw_cosim.harness.animate import animate_gait
-                    written.append(animate_gait(sim, None, out / "walk.gif", opts=opts))
+                    # one 2-step cycle of the Table I gait, small enough to commit (~200 kB)
+                    written.append(animate_gait(sim, None, out / "walk.gif", n_steps=2, fps=12,
+                                                opts=opts, dpi=60))
                 else:
                     written.append(globals()[name](sim, out, opts))
     order = {"fig4": 0, "fig5": 1, "fig6": 2, "fig7": 3, "fig8": 4, "fig9": 5, "walk": 6}
