@@ -311,38 +311,53 @@ static double guard(Model *m, const double *x, int which) {
     return which == 0 ? z[0] : -z[1];
 }
 
-/* First upward crossing of guard `which` in the segment after time ta; Illinois method on the
- * dense output. Returns 1 and the time when found. */
-static int find_crossing(Model *m, int which, double ta, double *t_root) {
-    Integrator *ig = &m->ig;
-    const int NS = 4; /* sub-intervals scanned, to catch a crossing and return within a step */
-    double x[NX], tb, ga, gb;
-    dense(ig, ta, x);
-    ga = guard(m, x, which);
-    for (int k = 1; k <= NS; k++) {
-        tb = ig->t0 + ig->hs * k / NS;
-        if (tb <= ta) continue;
-        dense(ig, tb, x);
-        gb = guard(m, x, which);
-        if (ga < 0 && gb >= 0) {
-            double a = ta, b = tb, fa = ga, fb = gb, c = b;
-            int side = 0;
-            for (int it = 0; it < 200 && b - a > 1e-13; it++) {
-                double fc;
-                c = (a * fb - b * fa) / (fb - fa);
-                if (!(c > a && c < b)) c = 0.5 * (a + b);
-                dense(ig, c, x);
-                fc = guard(m, x, which);
-                if (fc >= 0) { b = c; fb = fc; if (side == 1) fa *= 0.5; side = 1; }
-                else { a = c; fa = fc; if (side == -1) fb *= 0.5; side = -1; }
-            }
-            *t_root = b;  /* the guard is reached (>= 0) at b, within 1e-13 s of the root */
-            return 1;
-        }
-        ta = tb;
-        ga = gb;
+/* Upward crossing of guard `which` in [a, b] (ga < 0 <= gb): Illinois method on the dense
+ * output. Returns a time where the guard is reached (>= 0), within 1e-13 s of the root. */
+static double locate(Model *m, int which, double a, double b, double fa, double fb) {
+    double x[NX];
+    int side = 0;
+    for (int it = 0; it < 200 && b - a > 1e-13; it++) {
+        double c = (a * fb - b * fa) / (fb - fa), fc;
+        if (!(c > a && c < b)) c = 0.5 * (a + b);
+        dense(&m->ig, c, x);
+        fc = guard(m, x, which);
+        if (fc >= 0) { b = c; fb = fc; if (side == 1) fa *= 0.5; side = 1; }
+        else { a = c; fa = fc; if (side == -1) fb *= 0.5; side = -1; }
     }
-    return 0;
+    return b;
+}
+
+/* The earliest heel strike or fall inside the accepted segment, if any. Both indicators are
+ * sampled together at NS + 1 points of the dense output; a crossing between two samples is
+ * then located. A heel-strike crossing that fails is_heel_strike (the scuffing crossing when
+ * the swing leg passes late) is ignored: the indicator stays >= 0 until it turns negative
+ * again, so the next upward crossing is the next candidate. */
+static void scan_events(Model *m) {
+    enum { NS = 4 };
+    Integrator *ig = &m->ig;
+    double ts[NS + 1], g[NS + 1][2], x[NX], z[N_INDICATORS];
+    double t_hs = INFINITY, t_fall = INFINITY;
+    for (int k = 0; k <= NS; k++) {
+        ts[k] = k == NS ? ig->t1 : ig->t0 + ig->hs * k / NS;
+        dense(ig, ts[k], x);
+        indicators(m, x, z);
+        g[k][0] = z[0];
+        g[k][1] = -z[1];
+    }
+    for (int k = 1; k <= NS && t_hs == INFINITY; k++)
+        if (g[k - 1][0] < 0 && g[k][0] >= 0) {
+            double tr = locate(m, 0, ts[k - 1], ts[k], g[k - 1][0], g[k][0]);
+            dense(ig, tr, x);
+            if (is_heel_strike(x)) t_hs = tr;
+        }
+    for (int k = 1; k <= NS && t_fall == INFINITY; k++)
+        if (g[k - 1][1] < 0 && g[k][1] >= 0) t_fall = locate(m, 1, ts[k - 1], ts[k], g[k - 1][1], g[k][1]);
+    if (t_hs < INFINITY || t_fall < INFINITY) {
+        ig->pending = t_hs <= t_fall ? 1 : 2;
+        ig->t_ev = fmin(t_hs, t_fall);
+        dense(ig, ig->t_ev, ig->x_ev);
+        ig->t1 = ig->t_ev; /* the segment is valid up to the event */
+    }
 }
 
 /* One accepted step of the integrator, with the events inside it located. Returns 0, or -1
@@ -422,30 +437,7 @@ static int ig_step(Model *m, char *reason, size_t n) {
         snprintf(reason, n, "no accepted step at t = %.12g s after 100 tries", ig->t);
         return -1;
     }
-    /* events inside the accepted segment: the earliest heel strike or fall */
-    {
-        double t_hs = INFINITY, t_fall = INFINITY, tr, ta = ig->t0, x[NX];
-        while (find_crossing(m, 0, ta, &tr)) {
-            dense(ig, tr, x);
-            if (is_heel_strike(x)) { t_hs = tr; break; }
-            ta = tr; /* a scuffing crossing: ignored, look further */
-            /* move past the crossing: the guard must go negative before the next one counts */
-            while (ta < ig->t0 + ig->hs) {
-                double t2 = fmin(ig->t0 + ig->hs, ta + ig->hs / 64);
-                if (!(t2 > ta)) break; /* no progress at the resolution of t */
-                dense(ig, t2, x);
-                ta = t2;
-                if (guard(m, x, 0) < 0) break;
-            }
-        }
-        if (find_crossing(m, 1, ig->t0, &tr)) t_fall = tr;
-        if (t_hs < INFINITY || t_fall < INFINITY) {
-            ig->pending = t_hs <= t_fall ? 1 : 2;
-            ig->t_ev = fmin(t_hs, t_fall);
-            dense(ig, ig->t_ev, ig->x_ev);
-            ig->t1 = ig->t_ev; /* the segment is valid up to the event */
-        }
-    }
+    scan_events(m);
     return 0;
 }
 

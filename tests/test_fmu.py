@@ -310,3 +310,30 @@ def test_solver_counters_are_published(sim):
         assert n_rhs == 6 * (n_ok + n_rej) + 1 + 3    # 6 stages a try, FSAL, one restart per impact
         counts.append(n_rhs)
     assert counts[1] > 2 * counts[0]
+
+
+def test_late_swing_scuffing_crossing_is_not_a_heel_strike(fmu_path, sim, p_default):
+    """From this state the swing leg passes the stance leg after mid-stance, so the heel-strike
+    indicator min(theta1 + theta2, theta_H) touches zero there (foot scuffing). CS and ME must
+    ignore it and agree with an independent event search (scipy, theta1 + theta2 rising)."""
+    from scipy.integrate import solve_ivp
+    from pvpdw_cosim.model import biped
+    start = (-0.25, 0.25, 0.8, 0.4)
+    ode, ind = biped.functions()["ode"], biped.functions()["indicators"]
+    f = lambda t, x: np.array(ode(x, [0, 0], p_default)).ravel()  # noqa: E731
+
+    def strike(t, x):
+        return x[0] + x[1] if x[0] - x[1] > 0.05 else -1.0
+    strike.terminal, strike.direction = True, 1
+    ref = solve_ivp(f, [0, 3], np.r_[start, 0, 0], events=strike, rtol=1e-12, atol=1e-12, dense_output=True)
+    t_ref = ref.t_events[0][0]
+    ts = np.linspace(0, t_ref, 2000)
+    z = np.array([float(ind(ref.sol(t), p_default)[0]) for t in ts])
+    assert np.any(z[: len(ts) // 2 + 500] >= 0), "this start state no longer has a scuffing crossing"
+    cs = sim.run_steps(1, state=start, tol=1e-11)
+    me = fmpy.simulate_fmu(str(fmu_path), fmi_type="ModelExchange", relative_tolerance=1e-11, stop_time=1.5,
+                           output_interval=0.01, output=["step_count", "t_impact_last", "alpha_last"],
+                           start_values=dict(zip(("theta1", "theta2", "dtheta1", "dtheta2"), start)))
+    assert cs.steps[0]["t_impact"] == pytest.approx(t_ref, abs=1e-8)
+    assert impact_times(me)[0] == pytest.approx(t_ref, abs=1e-6)
+    assert cs.steps[0]["alpha"] == pytest.approx(ref.y_events[0][0][0], abs=1e-8)
