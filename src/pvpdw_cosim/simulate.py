@@ -15,8 +15,11 @@ from typing import Iterable, Mapping, Sequence
 import fmpy
 import numpy as np
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Discard)
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,
+                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2Discard, fmi2Integer, fmi2Real, fmi2True, fmi2ValueReference,
+                       fmi2Warning, free)
+from fmpy.logging import addLoggerProxy
 
 from pvpdw_cosim.fmu import ensure_fmu
 from pvpdw_cosim.model.variables import load
@@ -91,18 +94,24 @@ class Simulator:
         self.messages: list[tuple[int, str, str]] = []
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        from fmpy.fmi2 import calloc, free
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        from fmpy.logging import addLoggerProxy
         addLoggerProxy(byref(self._callbacks))
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName="pvpdw")
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
         self._fresh = True
-        self._step_vrs = [self.vr[f] for f in STEP_FIELDS.values()] + [self.vr[p] for p in PLUS]
-        self._series_vrs = [self.vr[n] for n in SERIES if self.types[n] == "Real"]
+        # The per-communication-step calls go straight to the binary with buffers made once:
+        # fmpy's wrappers cost more than the FMU's own work for a step (see benchmarks/).
+        dll, self._c = self.fmu.dll, self.fmu.component
+        self._doStep, self._getInteger, self._getReal = dll.fmi2DoStep, dll.fmi2GetInteger, dll.fmi2GetReal
+        self._getState = dll.fmi2GetFMUstate
+        step_vrs = [self.vr[f] for f in STEP_FIELDS.values()] + [self.vr[p] for p in PLUS]
+        self._step_vrs = (fmi2ValueReference * len(step_vrs))(*step_vrs)
+        self._step_buf = (fmi2Real * len(step_vrs))()
+        self._count_vr = (fmi2ValueReference * 1)(self.vr["step_count"])
+        self._count_buf = (fmi2Integer * 1)()
 
     # ------------------------------------------------------------------ plumbing
     def _log(self, env, name, status, category, message) -> None:
@@ -160,21 +169,22 @@ class Simulator:
 
     def _advance(self, h: float) -> bool:
         """One communication step; False when the FMU ended the run (fmi2Discard)."""
-        try:
-            self.fmu.doStep(currentCommunicationPoint=self.time, communicationStepSize=h)
-        except FMICallException as e:
-            if e.status == fmi2Discard:
-                self.time = self.fmu.getRealStatus(2)  # fmi2LastSuccessfulTime
-                return False
-            raise RuntimeError(self.last_message() or str(e)) from None
+        status = self._doStep(self._c, self.time, h, fmi2True)
+        if status == fmi2Discard:
+            self.time = self.fmu.getRealStatus(2)  # fmi2LastSuccessfulTime
+            return False
+        if status > fmi2Warning:
+            raise RuntimeError(self.last_message() or f"fmi2DoStep returned status {status}")
         self.time += h
         return True
 
     def _step_count(self) -> int:
-        return int(self.fmu.getInteger([self.vr["step_count"]])[0])
+        self._getInteger(self._c, self._count_vr, 1, self._count_buf)
+        return self._count_buf[0]
 
     def _record(self) -> dict:
-        values = self.fmu.getReal(self._step_vrs)
+        self._getReal(self._c, self._step_vrs, len(self._step_buf), self._step_buf)
+        values = self._step_buf[:]
         rec = dict(zip(STEP_FIELDS, values[:len(STEP_FIELDS)]))
         rec["state_plus"] = tuple(values[len(STEP_FIELDS):])
         return rec
@@ -186,8 +196,8 @@ class Simulator:
             u_ext: tuple[float, float] = (0.0, 0.0)) -> Run:
         """Simulate until `n_steps` heel strikes or time `t_end` (whichever comes first).
 
-        Without `series_dt` the communication step follows the gait (a bit over half the last
-        step period), and a step that holds two heel strikes is redone in halves from a saved
+        Without `series_dt` the communication step follows the gait (0.8 of the last step
+        period), and a step that holds two heel strikes is redone in halves from a saved
         FMU state, so no step's record is missed. Results do not depend on the communication
         step: the FMU's solver reads communication points off its dense output.
         """
@@ -233,7 +243,7 @@ class Simulator:
             if new > count:
                 run.steps.append(self._record())
                 count = new
-                h_gait = max(0.55 * run.steps[-1]["T"], 1e-3)
+                h_gait = max(0.8 * run.steps[-1]["T"], 1e-3)
             if series_dt:
                 sample()
             if not ok:
@@ -255,7 +265,7 @@ class Simulator:
         """Save the FMU state, into the buffer of `state` when there is one (the FMU reuses it)."""
         if state is None:
             return self.fmu.getFMUstate()
-        self.fmu.fmi2GetFMUstate(self.fmu.component, byref(state))
+        self._getState(self._c, byref(state))
         return state
 
     def run_steps(self, n: int, **kw) -> Run:
