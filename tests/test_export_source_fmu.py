@@ -14,7 +14,6 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from pvpdw_cosim.cli import main
-from pvpdw_cosim.simulate import Simulator
 
 BINARY = f"binaries/{fmpy.platform}/pvpdw_biped{fmpy.sharedLibraryExtension}"
 
@@ -57,15 +56,30 @@ def test_sources_listed_and_present(source_fmu):
     assert validate_fmu(str(source_fmu)) == []
 
 
-def test_fmpy_compile_rebuilds_a_working_fmu(rebuilt, source_fmu):
+def walk(fmu, n_steps=10):
+    """Per-step descriptors of a co-simulation through fmpy.simulate_fmu.
+
+    (Not a second Simulator in this process: each Simulator registers its logger with fmpy's
+    process-global logger proxy, and a freed one crashes the next FMU that logs.)
+    """
+    names = ["step_count", "t_impact_last", "alpha_last", "T_last", "dX_last", "SR_last", "impulse_y_last"]
+    res = fmpy.simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=1.3 * n_steps, output_interval=0.05,
+                            output=names, validate=False)
+    first = np.concatenate([[True], np.diff(res["step_count"]) > 0]) & (res["step_count"] > 0)
+    rows = res[first][:n_steps]
+    assert list(rows["step_count"]) == list(range(1, n_steps + 1))
+    return rows
+
+
+def test_fmpy_compile_rebuilds_a_working_fmu(rebuilt, source_fmu, sim):
     with zipfile.ZipFile(rebuilt) as z:
         assert BINARY in z.namelist()
     assert validate_fmu(str(rebuilt)) == []
-    with Simulator(source_fmu) as a, Simulator(rebuilt) as b:
-        ra, rb = a.run_steps(10), b.run_steps(10)
-    assert len(ra.steps) == len(rb.steps) == 10
-    for key in ("t_impact", "alpha", "T", "dX", "SR", "impulse_y"):
-        assert np.max(np.abs(ra.column(key) - rb.column(key))) < 1e-12, key
+    a, b = walk(source_fmu), walk(rebuilt)
+    for key in ("t_impact_last", "alpha_last", "T_last", "dX_last", "SR_last", "impulse_y_last"):
+        assert np.max(np.abs(a[key] - b[key])) < 1e-12, key
+    ref = sim.run_steps(10)
+    assert np.max(np.abs(b["t_impact_last"] - ref.column("t_impact"))) < 1e-12
 
 
 def test_rebuilt_binary_exports_only_fmi2_functions(rebuilt, tmp_path):

@@ -9,9 +9,6 @@ import json
 import os
 import subprocess
 import sys
-from ctypes import byref
-
-import fmpy
 import pytest
 from fmpy.validation import validate_fmu
 
@@ -76,34 +73,21 @@ def test_fuzz_under_address_sanitizer(fmu_path):
     check_summary(run_fuzzer(fmu_path, DEFAULT_SEED + 1, library=lib, env=env))
 
 
+def _self_test(fmu_path) -> dict:
+    # in a subprocess: the fuzzer registers its logger with fmpy's process-global logger proxy
+    r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.export.fuzz", "--fmu", str(fmu_path), "--self-test"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads(r.stdout)
+
+
 def test_the_checker_can_fail(fmu_path):
-    """An error whose message is lost, and a status that is no fmi2Status, are violations."""
-    from ctypes import c_int
-    from pvpdw_cosim.export import fuzz
-    fz = fuzz.Fuzzer(fmu_path, seed=1)
-    while not fz.instances:
-        fz.a_instantiate()
-    inst = fz.instances[0]
-    real = fz.fn["fmi2DoStep"]
-
-    def swallowed(*args):        # the real call (an error: not initialized), its message lost
-        status = real(*args)
-        fz.messages.clear()
-        return status
-
-    def invalid(*args):
-        return 7
-
-    for fake in (swallowed, invalid):
-        fake.restype = c_int
-        fz.fn["fmi2DoStep"] = fake
-        fz.violations.clear()
-        fz.call("fmi2DoStep", inst, 0.0, 0.1, 1)
-        assert len(fz.violations) == 1, fake.__name__
-    fz.fn["fmi2DoStep"] = real
-    fz.violations.clear()
-    assert fz.call("fmi2DoStep", inst, 0.0, 0.1, 1) == fuzz.ERROR and fz.violations == []
-    fz.call("fmi2FreeInstance", inst)
+    """An error whose message is lost, and a status that is no fmi2Status, are violations;
+    the real call (an error with its message) is not."""
+    out = _self_test(fmu_path)
+    assert out["swallowed"] == 1 and out["invalid"] == 1
+    real = out["real_error_with_message"]
+    assert real["status"] == 3 and real["violations"] == 0 and real["messages"]
 
 
 # ---------------------------------------------------------------------------- conformance basics
@@ -115,23 +99,8 @@ def test_model_description_passes_fmpy_validate(fmu_path):
 
 
 def test_wrong_guid_returns_null_with_a_message(fmu_path):
-    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-    from fmpy import calloc, free
-    from fmpy.logging import addLoggerProxy
-    md = fmpy.read_model_description(str(fmu_path))
-    unzip = fmpy.extract(str(fmu_path))
-    messages = []
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append((status, msg.decode())))
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    addLoggerProxy(byref(cb))
-    wrong = "{00000000-1111-2222-3333-444444444444}"
-    fmu = FMU2Slave(guid=wrong, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
-    with pytest.raises(Exception, match="Failed to instantiate"):
-        fmu.instantiate(callbacks=cb)
-    assert any(status == 3 and wrong in msg and md.guid in msg for status, msg in messages), messages
-    ok = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
-    ok.instantiate(callbacks=cb)
-    ok.freeInstance()
+    out = _self_test(fmu_path)
+    assert out["wrong_guid"]["handle"] is None
+    msgs = out["wrong_guid"]["messages"]
+    assert any(st == 3 and "00000000-1111-2222-3333-444444444444" in m and out["guid"] in m for st, m in msgs), msgs
+    assert out["right_guid"] is True

@@ -12,7 +12,14 @@ deserialize, also truncated, extended and corrupted bytes), reset and free.
 It checks that every call returns a valid status, that no call takes long, and that every
 fmi2Error (and fmi2Discard) of an instance with a logger comes with a logger message of that
 status or worse, sent during the call. It prints a JSON summary and exits 1 on a violation.
-A crash kills the process, so run it in a subprocess (tests/test_fuzz.py does).
+A crash kills the process, so run it in a subprocess (tests/test_fuzz.py does). Run it in a
+process of its own anyway: it registers its logger with fmpy's logger proxy, which holds one
+logger for the whole process (fmpy.logging.addLoggerProxy keeps it in a global), so in a
+process with other fmpy instances their messages would be routed here, and to a freed
+callback once the fuzzer is gone.
+
+`--self-test` checks the checker instead: an error whose message is lost, a status outside
+fmi2Status and a wrong GUID must all be caught.
 
 The seed is --seed, else $PVPDW_FUZZ_SEED, else DEFAULT_SEED: a failure is reproducible.
 """
@@ -524,6 +531,48 @@ class Fuzzer:
                 "n_violations": len(self.violations)}
 
 
+def self_test(fmu_path: str | Path) -> dict:
+    """Inject faults into the checker and check that it reports them; and the wrong GUID."""
+    fz = Fuzzer(fmu_path, seed=1)
+    while not fz.instances:
+        fz.a_instantiate()
+    inst = fz.instances[0]
+    real = fz.fn["fmi2DoStep"]
+
+    def swallowed(*args):        # the real call (an error: not initialized), its message lost
+        status = real(*args)
+        fz.messages.clear()
+        return status
+
+    def invalid(*args):
+        return 7
+
+    caught = {}
+    for fake in (swallowed, invalid):
+        fake.restype = c_int
+        fz.fn["fmi2DoStep"] = fake
+        fz.violations.clear()
+        fz.call("fmi2DoStep", inst, 0.0, 0.1, 1)
+        caught[fake.__name__] = len(fz.violations)
+    fz.fn["fmi2DoStep"] = real
+    fz.violations.clear()
+    real_status = fz.call("fmi2DoStep", inst, 0.0, 0.1, 1)
+    caught["real_error_with_message"] = {"status": real_status, "violations": len(fz.violations),
+                                         "messages": [m for _, _, m in fz.messages]}
+    fz.call("fmi2FreeInstance", inst)
+    fz.instances.remove(inst)
+    wrong = b"{00000000-1111-2222-3333-444444444444}"
+    fz.messages.clear()
+    handle = fz.fn["fmi2Instantiate"](b"wrong", CS, wrong, b"", ctypes.addressof(fz.cb), 0, 0)
+    caught["wrong_guid"] = {"handle": handle, "messages": [(st, m) for st, _, m in fz.messages]}
+    handle = fz.fn["fmi2Instantiate"](b"right", CS, fz.guid, b"", ctypes.addressof(fz.cb), 0, 0)
+    caught["right_guid"] = bool(handle)
+    if handle:
+        fz.fn["fmi2FreeInstance"](handle)
+    caught["guid"] = fz.guid.decode()
+    return caught
+
+
 def _short(a) -> str:
     if isinstance(a, float):
         return repr(a)
@@ -540,6 +589,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--library", help="fuzz this build of the binary instead of the FMU's (for example one "
                                      "built with AddressSanitizer; the FMU gives the model description)")
     p.add_argument("--verbose", action="store_true", help="print every call to stderr")
+    p.add_argument("--self-test", action="store_true", help="check that the checker catches injected faults")
     args = p.parse_args(argv)
     seed = args.seed if args.seed is not None else int(os.environ.get(SEED_ENV, DEFAULT_SEED))
     if args.fmu:
@@ -547,6 +597,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         from pvpdw_cosim.fmu import ensure_fmu
         fmu_path = ensure_fmu()
+    if args.self_test:
+        print(json.dumps(self_test(fmu_path), indent=1))
+        return 0
     fz = Fuzzer(fmu_path, seed, verbose=args.verbose, library=args.library)
     summary = fz.run(args.calls)
     print(json.dumps(summary, indent=1))
