@@ -178,7 +178,8 @@ def test_resume_repairs_a_torn_line_and_checks_the_metadata(tmp_path, sim):
     data.write_bytes(b"".join(lines[:2]) + lines[2][: len(lines[2]) // 2])  # torn 3rd line
     with pytest.raises(ValueError, match="exists"):
         run_sweep(spec, tmp_path / "t", sim=sim)           # no --resume: refuse
-    other = SweepSpec("l_T", 0.3, 0.2, 0.02, {}, transient=101, record=8)
+    other = SweepSpec("l_T", 0.3, 0.2, 0.02, {}, transient=100, record=8, tol=1e-9)
+    assert other.name == spec.name  # same files, other settings
     with pytest.raises(ValueError, match="differs"):
         run_sweep(other, tmp_path / "t", resume=True, sim=sim)
     resumed = run_sweep(spec, tmp_path / "t", resume=True, sim=sim)

@@ -385,10 +385,11 @@ def _reuse(sweep_dir: Path, R: float, spec: SweepSpec, fine: bool):
     cands = _candidates(sweep_dir, R, fine)
     if not cands:
         return None
-    if fine:    # the finest enlarged sweep
-        got = min(cands, key=lambda mr: mr[0]["spec"]["step"])
-    else:       # the finest coarse sweep, then the one with the most values
-        got = min(cands, key=lambda mr: (mr[0]["spec"]["step"], -len(mr[1])))
+    # prefer the settings asked for, then the finest step, then the most values
+    settings = ("transient", "record", "tol", "period_tol")
+    want = spec.to_dict()
+    got = min(cands, key=lambda mr: (any(mr[0]["spec"][k] != want[k] for k in settings),
+                                     mr[0]["spec"]["step"], -len(mr[1])))
     print(f"pvpdw: reusing the sweep {got[0]['name']} in {sweep_dir}", file=sys.stderr)
     return got
 

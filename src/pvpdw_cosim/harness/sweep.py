@@ -108,7 +108,10 @@ class SweepSpec:
     @property
     def name(self) -> str:
         fixed = "".join(f"_{k}={_fmt(v)}" for k, v in self.fixed.items())
-        return f"sweep_{self.param}_{_fmt(self.start)}..{_fmt(self.stop)}_by_{_fmt(self.step)}{fixed}"
+        steps = ("" if (self.transient, self.record) == (DEFAULT_TRANSIENT, DEFAULT_RECORD)
+                 else f"_steps={self.transient}+{self.record}")
+        return (f"sweep_{self.param}_{_fmt(self.start)}..{_fmt(self.stop)}_by_{_fmt(self.step)}"
+                f"{fixed}{steps}")
 
     @property
     def label(self) -> str:
