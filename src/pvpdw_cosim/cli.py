@@ -143,4 +143,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the module's own copy, so feature modules' UserError is the one caught here
+    from pvpdw_cosim.cli import main as _main
+    sys.exit(_main())
