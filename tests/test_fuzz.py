@@ -62,10 +62,10 @@ def test_fuzz_under_address_sanitizer(fmu_path):
     """The same calls against a build with AddressSanitizer + UBSan: no hidden invalid access."""
     if not sys.platform.startswith("linux"):
         pytest.skip("LD_PRELOAD of the sanitizer runtimes is Linux-only")
-    rt = [subprocess.run(["gcc", f"-print-file-name={lib}"], capture_output=True, text=True).stdout.strip()
-          for lib in ("libasan.so", "libubsan.so")]
-    if not all(os.path.isabs(p) and os.path.exists(p) for p in rt):
-        pytest.skip(f"gcc's sanitizer runtimes are not installed ({rt})")
+    from pvpdw_cosim.export.memcheck import sanitizer_runtime
+    rt = [sanitizer_runtime(lib) for lib in ("libasan.so", "libubsan.so")]
+    if not all(rt):
+        pytest.skip("the compiler's sanitizer runtimes (libasan, libubsan) are not installed")
     from pvpdw_cosim.export.ctree import ensure_build
     lib = ensure_build("asan")["library"]
     env = dict(os.environ, LD_PRELOAD=":".join(rt), ASAN_OPTIONS="detect_leaks=0:halt_on_error=1",

@@ -35,7 +35,14 @@ def test_valgrind_1000_cycles_no_error_no_leak():
     assert "definitely lost" not in c.output and "possibly lost" not in c.output
 
 
+def _need(*libs):
+    missing = [lib for lib in libs if memcheck.sanitizer_runtime(lib) is None]
+    if missing:
+        pytest.skip(f"the compiler's sanitizer runtimes are not installed: {', '.join(missing)}")
+
+
 def test_address_sanitizer_cycles_pair_threads():
+    _need("libasan.so", "libubsan.so")
     for c in memcheck.asan_checks(CYCLES, THREADS):
         _assert_ok(c)
         assert "AddressSanitizer" not in c.output and "runtime error" not in c.output, c.output[-3000:]
@@ -54,6 +61,7 @@ def test_two_instances_and_threads_do_not_share_state():
 
 
 def test_thread_sanitizer_finds_no_race():
+    _need("libtsan.so")
     c = memcheck.tsan_threads(THREADS)
     if "unexpected memory mapping" in c.output or "failed to allocate" in c.output.lower():
         pytest.skip(f"ThreadSanitizer cannot run in this environment: {c.output[:300]}")

@@ -74,6 +74,16 @@ def valgrind_cycles(cycles: int = 1000) -> Check:
     return c
 
 
+def sanitizer_runtime(lib: str) -> str | None:
+    """Path of a sanitizer runtime of the system compiler (libasan.so, libtsan.so, ...), or None."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return None
+    r = subprocess.run([cc, f"-print-file-name={lib}"], capture_output=True, text=True)
+    path = r.stdout.strip()
+    return path if os.path.isabs(path) and os.path.exists(path) else None
+
+
 def sanitizer_env() -> dict:
     env = dict(os.environ)
     env["ASAN_OPTIONS"] = "detect_leaks=1:abort_on_error=0:halt_on_error=1"
