@@ -176,6 +176,25 @@ def test_doubling_of_two_period_branch_gives_four_period(two_period):
     np.testing.assert_allclose(np.min(np.abs(pd[0].point.gait.multipliers + 1)), 0, atol=1e-6)
 
 
+def test_fold_and_loss_of_validity_in_psi():
+    """Tilting the torso backwards: the 1-period branch folds (a multiplier through +1),
+    turns back, and ends where the vertical impulse of the heel strike vanishes."""
+    an = continuation.analyse("psi", 0.0, -0.1, max_period=1)
+    br = an.branches[0]
+    folds = [f for f in br.bifurcations if f.type == "fold"]
+    assert len(folds) == 1
+    fold = folds[0]
+    assert np.min(np.abs(fold.point.gait.multipliers - 1)) < 1e-6
+    assert min(pt.param for pt in br.points) == pytest.approx(fold.param, abs=1e-8)
+    assert br.end == "invalid: impulse_y"
+    end = br.bifurcations[-1]
+    assert end.type == "invalid" and end.point is br.points[-1]
+    assert 0 <= end.point.gait.margins["impulse_y"] < 1e-5
+    assert all(pt.gait.margins["impulse_y"] > end.point.gait.margins["impulse_y"]
+               for pt in br.points[:-1])
+    assert end.param > fold.param   # on the branch that came back
+
+
 # ---------------------------------------------------------------------------- commands
 def test_periodic_command_json(capsys):
     assert commands.main(["periodic", "--period", "1", "--param", "l_T=0.3", "--json"]) == 0
@@ -187,9 +206,11 @@ def test_periodic_command_json(capsys):
 
 
 def test_continue_command_writes_files(tmp_path, capsys):
+    sweep = tmp_path / "sweep.csv"
+    sweep.write_text("param,alpha\n0.18,0.222\n0.19,0.23\n0.19,0.21\n")
     rc = commands.main(["continue", "--param", "l_T", "--from", "0.17", "--to", "0.2",
                         "--param", "R=0.3", "--max-period", "2", "--json", "--no-progress",
-                        "--out", str(tmp_path)])
+                        "--out", str(tmp_path), "--sweep", str(sweep)])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert {"points", "bifurcations"} <= set(out)
@@ -208,6 +229,7 @@ def test_continue_command_writes_files(tmp_path, capsys):
     ["continue", "--param", "nope", "--from", "0", "--to", "1"],
     ["continue", "--param", "l_T", "--from", "0.2", "--to", "0.2"],
     ["continue", "--param", "R", "--from", "0.2", "--to", "2"],
+    ["continue", "--param", "l_T", "--from", "0.1", "--to", "0.2", "--sweep", "missing.csv"],
 ])
 def test_bad_input_exits_with_one_line(argv):
     r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.periodic", *argv],

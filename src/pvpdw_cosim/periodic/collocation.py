@@ -142,7 +142,7 @@ def step_function(scheme: Scheme) -> ca.Function:
     guard = x_end[0] + x_end[1]
     x6 = ca.vertcat(x_end[:model.N_MECH], ca.MX.zeros(model.N_STATE - model.N_MECH))
     x_plus = model.functions()["impact"](x6, p)[0]
-    y_next = ca.vertcat(x_plus[0], x_plus[2], x_plus[3])
+    y_next = x_plus[model.SECTION]
     r = ca.vertcat(ca.vec(colloc), ca.vec(cont), guard)
     return ca.Function("pvpdw_colloc_step", [w, p], [r, y_next], ["w", "p"], ["r", "y_next"])
 

@@ -240,7 +240,6 @@ def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tupl
     detect=False nothing is located (used to carry a solution to a parameter value).
     """
     lo, hi = min(bounds), max(bounds)
-    var = parameters.parameter(system.name)
     branch = Branch(system.k, index, [first])
     ds, cur = settings.ds, first
     while not branch.end:
@@ -249,7 +248,7 @@ def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tupl
             break
         z, iters = system.correct(cur.z + ds * cur.tangent, cur.tangent, pb)
         nxt = None
-        if z is not None and var.check(float(z[-1])) is None:
+        if z is not None:   # beyond the bounds (maybe outside the table's range): located back
             nxt = system.point(z, pb, cur.tangent, {"iterations": iters})
             if float(np.sum(system.weights * nxt.tangent * cur.tangent)) < settings.min_cos:
                 nxt = None

@@ -16,6 +16,7 @@ from pvpdw_cosim.model.variables import load
 N_MECH = 4   # theta1, theta2, dtheta1, dtheta2
 N_STATE = len(load().section("state"))   # + work, abs_work
 N_INPUT = len(load().section("input"))
+SECTION = [0, 2, 3]   # section coordinates y = (theta1, dtheta1, dtheta2) of x; theta2 = -theta1
 
 
 @lru_cache(maxsize=None)
@@ -37,7 +38,7 @@ def section_embedding() -> np.ndarray:
 
 def section_coordinates(x: np.ndarray) -> np.ndarray:
     """y = (theta1, dtheta1, dtheta2) of a mechanical state on the section."""
-    return np.asarray(x, float)[[0, 2, 3]]
+    return np.asarray(x, float)[SECTION]
 
 
 def impact(x_minus: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray | float]:
