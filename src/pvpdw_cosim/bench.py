@@ -43,6 +43,8 @@ from typing import Callable
 
 import numpy as np
 
+from pvpdw_cosim.simulate import COMM_STEP_FRACTION, FIRST_COMM_STEP, MIN_COMM_STEP
+
 TOL = 1e-8                      # solver tolerance of every step row
 TABLE_I = {"R": 0.3, "l_T": 0.3}
 FLOAT_FMT = "{:.4g}"
@@ -117,7 +119,7 @@ int main(int argc, char **argv) {
     for (int r = 0; r < repeats; r++) {
         double c0 = now(CLOCK_PROCESS_CPUTIME_ID), w0 = now(CLOCK_MONOTONIC);
         fmi2FMUstate saved = NULL;
-        double t = 0, h_gait = 0.3;
+        double t = 0, h_gait = FIRST_COMM_STEP;
         fmi2Integer count = 0, newc;
         if (r > 0) CHECK(Reset(c));
         CHECK(SetReal(c, &vr_tol, 1, &tol));
@@ -153,7 +155,7 @@ int main(int argc, char **argv) {
                 CHECK(GetReal(c, vr_rec, n_rec, rec));
                 if (count == 0) memcpy(first, rec, sizeof(double) * n_rec);
                 count = newc;
-                h_gait = 0.55 * rec[i_T] > 1e-3 ? 0.55 * rec[i_T] : 1e-3;
+                h_gait = COMM_STEP_FRACTION * rec[i_T] > MIN_COMM_STEP ? COMM_STEP_FRACTION * rec[i_T] : MIN_COMM_STEP;
             }
         }
         CHECK(GetReal(c, vr_x, 4, x_end));
@@ -273,7 +275,9 @@ def build_native(workdir: Path) -> Native:
         nat.problems.append("no C compiler (cc or $CC)")
         return nat
     workdir.mkdir(parents=True, exist_ok=True)
-    (workdir / "bench_loop.c").write_text(C_DRIVER)
+    rule = (f"#define FIRST_COMM_STEP {FIRST_COMM_STEP!r}\n#define COMM_STEP_FRACTION {COMM_STEP_FRACTION!r}\n"
+            f"#define MIN_COMM_STEP {MIN_COMM_STEP!r}\n")
+    (workdir / "bench_loop.c").write_text(rule + C_DRIVER)
     exe = workdir / "bench_loop"
     headers = Path(fmpy.__file__).parent / "c-code"
     r = _run([cc, "-O2", "-I", str(headers), "-o", str(exe), str(workdir / "bench_loop.c"), "-ldl"])
@@ -342,7 +346,7 @@ def row_fmpy_sim(ctx: Context) -> Row:
     ctx.results["fmu_run"] = [(s["alpha"], s["T"]) for s in run.steps[:5]]
     return Row("fmpy-sim", "FMU via fmpy: Simulator.run_steps", median(times) / n, "step",
                n_rhs=None if counts is None else counts / n, repeats=[t / n for t in times],
-               note=f"{n} steps/repeat, comm. step 0.55 T (the Simulator's rule)")
+               note=f"{n} steps/repeat, comm. step {COMM_STEP_FRACTION} T (the Simulator's rule)")
 
 
 def _sim_rhs_count(ctx: Context, n: int) -> int | None:
@@ -393,7 +397,7 @@ def bare_fmpy_run(sim, n: int, tol: float, count_rhs: bool = False) -> dict:
     F["fmi2SetupExperiment"](comp, 0, 0.0, 0.0, 0, 0.0)
     F["fmi2EnterInitializationMode"](comp)
     F["fmi2ExitInitializationMode"](comp)
-    t, h_gait, count, first, n_do, n_redo, lost = 0.0, 0.3, 0, None, 0, 0, 0
+    t, h_gait, count, first, n_do, n_redo, lost = 0.0, FIRST_COMM_STEP, 0, None, 0, 0, 0
     while count < n:
         h = h_gait
         get_state(comp, byref(saved))
@@ -420,7 +424,7 @@ def bare_fmpy_run(sim, n: int, tol: float, count_rhs: bool = False) -> dict:
             if first is None:
                 first = list(rec)
             count = new
-            h_gait = max(0.55 * rec[i_T], 1e-3)
+            h_gait = max(COMM_STEP_FRACTION * rec[i_T], MIN_COMM_STEP)
     free_state(comp, byref(saved))
     return {"first": first, "do_steps": n_do, "redo": n_redo, "lost": lost}
 

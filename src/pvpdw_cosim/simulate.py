@@ -33,6 +33,12 @@ STEP_FIELDS = {
 }
 PLUS = ("theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
 STATES = ("theta1", "theta2", "dtheta1", "dtheta2")
+# The gait-following communication step: the first is FIRST_COMM_STEP, then COMM_STEP_FRACTION
+# of the last step period (at least MIN_COMM_STEP). The benchmark's loops use the same rule.
+FIRST_COMM_STEP = 0.3
+COMM_STEP_FRACTION = 0.8
+MIN_COMM_STEP = 1e-3
+
 SERIES = ("theta1", "theta2", "dtheta1", "dtheta2", "work", "abs_work", "theta3", "thetaH", "u1", "u2", "E", "power",
           "x_hip", "y_hip", "swing_clearance", "step_count")
 
@@ -225,7 +231,7 @@ class Simulator:
         if series_dt:
             sample()
         count = 0
-        h_gait = 0.3
+        h_gait = FIRST_COMM_STEP
         saved = None
         while count < n_max and self.time < t_stop - 1e-12:
             h = series_dt or h_gait
@@ -243,7 +249,7 @@ class Simulator:
             if new > count:
                 run.steps.append(self._record())
                 count = new
-                h_gait = max(0.8 * run.steps[-1]["T"], 1e-3)
+                h_gait = max(COMM_STEP_FRACTION * run.steps[-1]["T"], MIN_COMM_STEP)
             if series_dt:
                 sample()
             if not ok:
