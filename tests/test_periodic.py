@@ -230,6 +230,7 @@ def test_continue_command_writes_files(tmp_path, capsys):
     ["continue", "--param", "l_T", "--from", "0.2", "--to", "0.2"],
     ["continue", "--param", "R", "--from", "0.2", "--to", "2"],
     ["continue", "--param", "l_T", "--from", "0.1", "--to", "0.2", "--sweep", "missing.csv"],
+    ["continue", "--param", "l_T", "--from", "0.1"],
 ])
 def test_bad_input_exits_with_one_line(argv):
     r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.periodic", *argv],

@@ -204,10 +204,17 @@ def run_continue(args: argparse.Namespace) -> int:
     return 0
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Usage errors as one line, like the main CLI's."""
+
+    def error(self, message: str) -> None:
+        raise _fail(message)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry point with the two subcommands."""
-    parser = argparse.ArgumentParser(prog="pvpdw")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _OneLineParser(prog="pvpdw")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
     add_parsers(sub)
     args = parser.parse_args(argv)
     return args.func(args)

@@ -25,7 +25,8 @@ import scipy.sparse.linalg as spla
 from . import params as parameters
 from . import stability
 from .collocation import Scheme, periodic_residual, step_model
-from .gait import GaitNotFound, PeriodicGait, find_gait, minimal_period, solve_gait
+from .gait import (GaitNotFound, PeriodicGait, doubling_direction, find_gait, minimal_period,
+                   solve_gait)
 from .progress import Progress
 
 DISCRETE = ("margin:early_strike", "margin:fall")   # on/off tests, located by bisection
@@ -411,11 +412,8 @@ def switch_branch(system: BranchSystem, bif: Bifurcation, pb: np.ndarray,
     branch, eps away from the crossing (larger eps is tried if it falls back).
     """
     g = bif.point.gait
-    dys = stability.critical_directions(g.sensitivities, -1.0)
-    dW = np.concatenate([sign * (g.sensitivities[j].dw @ dys[j]) for sign in (1.0, -1.0)
-                         for j in range(g.k)])
     z0 = np.concatenate([g.W, g.W, [bif.param]])
-    d = np.append(dW, 0.0)
+    d = np.append(doubling_direction(g), 0.0)
     d /= system.norm(d)
     for e in (eps, 3 * eps, 1e-2):
         z, _ = system.correct(z0 + e * d, d, pb)
@@ -446,23 +444,36 @@ def carry(gait: PeriodicGait, name: str, value: float, scheme: Scheme = Scheme()
 
 def gait_at(k: int, overrides: Mapping[str, float] | None = None, *, scheme: Scheme = Scheme(),
             codegen: bool = False) -> PeriodicGait:
-    """The k-period gait at the given parameters: from a simulated guess, or, if that fails,
-    continued from the table's defaults one overridden parameter at a time."""
+    """The k-period gait at the given parameters.
+
+    Tried in turn: a guess simulated from the table's start state; for k > 1, a simulation
+    started on the k/2-period gait at the same parameters (found the same way), which leaves
+    it along its most unstable direction; the k-period gait of the table's defaults carried
+    to the given values one overridden parameter at a time.
+    """
     overrides = dict(overrides or {})
     p = parameters.parameter_vector(overrides)
+    errors = []
     try:
         return find_gait(k, p=p, scheme=scheme, codegen=codegen)
-    except GaitNotFound as first_error:
-        defaults = parameters.parameter_vector()
-        if np.array_equal(p, defaults):
-            raise
+    except GaitNotFound as err:
+        errors.append(str(err))
+    if k > 1:
+        try:
+            half = gait_at(k // 2, overrides, scheme=scheme, codegen=codegen)
+            return find_gait(k, p=p, x_start=half.state_plus, scheme=scheme, codegen=codegen)
+        except GaitNotFound as err:
+            errors.append(f"from the {k // 2}-period gait: {err}")
+    defaults = parameters.parameter_vector()
+    if not np.array_equal(p, defaults):
         try:
             gait = find_gait(k, p=defaults, scheme=scheme, codegen=codegen)
             for name, value in overrides.items():
                 gait = carry(gait, name, float(value), scheme, codegen)
+            return gait
         except GaitNotFound as err:
-            raise GaitNotFound(f"{first_error}; continuation from the defaults: {err}") from None
-        return gait
+            errors.append(f"continued from the defaults: {err}")
+    raise GaitNotFound("; ".join(errors))
 
 
 def _doubled_point(system: BranchSystem, bif: Bifurcation, pb: np.ndarray) -> BranchPoint:

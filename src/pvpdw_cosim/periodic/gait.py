@@ -207,7 +207,11 @@ def default_start() -> np.ndarray:
 
 def simulation_guess(k: int, p: np.ndarray, layout: StepLayout, x_start: np.ndarray | None = None,
                      n_steps: int | None = None, rtol: float = 1e-8) -> np.ndarray:
-    """W from a short simulation: the k consecutive steps that come closest to closing."""
+    """W from a short simulation: the k consecutive steps that come closest to closing.
+
+    For even k the closure is measured against that over k/2 steps, so windows still near a
+    k/2-period gait (which also close after k steps) lose to a genuine k-period window.
+    """
     n_steps = n_steps or 4 * k + 8
     x = default_start() if x_start is None else np.asarray(x_start, float)
     run = simulation.simulate(x, p, n_steps, rtol=rtol, atol=rtol)
@@ -217,17 +221,22 @@ def simulation_guess(k: int, p: np.ndarray, layout: StepLayout, x_start: np.ndar
                            f"{run.reason}")
     ys = [model.section_coordinates(x)] + [model.section_coordinates(np.array(s.record["state_plus"]))
                                           for s in steps]
-    best = min(range(len(steps) - k + 1), key=lambda i: np.linalg.norm(ys[i + k] - ys[i]))
+
+    def score(i: int) -> float:
+        closure = np.linalg.norm(ys[i + k] - ys[i])
+        return closure if k % 2 else closure / (np.linalg.norm(ys[i + k // 2] - ys[i]) + 1e-12)
+
+    best = min(range(len(steps) - k + 1), key=score)
     return np.concatenate([layout.from_path(ys[i], steps[i].record["T"], steps[i].path)
                            for i in range(best, best + k)])
 
 
-def doubled_guess(gait: PeriodicGait, eps: float = 1e-3) -> np.ndarray:
-    """W for the 2k-period gait: the k-period solution twice, +-eps along the -1 eigenvector."""
+def doubling_direction(gait: PeriodicGait) -> np.ndarray:
+    """Direction in the 2k-period unknowns in which the 2k-period branch leaves a doubling:
+    (dw_j dy_j, -dw_j dy_j) for the -1 eigenvector carried around the k steps."""
     dys = stability.critical_directions(gait.sensitivities, -1.0)
-    parts = [gait.step_w(j) + sign * eps * (gait.sensitivities[j].dw @ dys[j])
-             for sign in (1.0, -1.0) for j in range(gait.k)]
-    return np.concatenate(parts)
+    return np.concatenate([sign * (gait.sensitivities[j].dw @ dys[j])
+                           for sign in (1.0, -1.0) for j in range(gait.k)])
 
 
 def solve_gait(k: int, p: np.ndarray, W0: np.ndarray, scheme: Scheme = Scheme(),
