@@ -106,22 +106,16 @@ def test_heel_strike_times_do_not_depend_on_interface_or_step(fmu_path, dt):
     t_cs, t_me = impact_times(cs), impact_times(me)
     assert len(t_cs) == len(t_me) == 10
     assert np.max(np.abs(t_cs - t_me)) < 1e-6
-    ref = Simulator(fmu_path).run_steps(10, tol=1e-10)
+    with Simulator(fmu_path) as lone:
+        ref = lone.run_steps(10, tol=1e-10)
     assert np.max(np.abs(ref.column("t_impact") - t_cs)) < 1e-12   # bit-level: dense output
 
 
 def _instance(fmu_path, cls, tmp_path_factory, messages):
-    from ctypes import byref
-    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, calloc, free)
-    from fmpy.logging import addLoggerProxy
+    from pvpdw_cosim.fmi_logging import make_callbacks
     md = fmpy.read_model_description(str(fmu_path))
     unzip = fmpy.extract(str(fmu_path), str(tmp_path_factory.mktemp("fmu")))
-    cb = fmi2CallbackFunctions()
-    cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append((status, msg.decode())))
-    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    addLoggerProxy(byref(cb))
+    cb, _ = make_callbacks(lambda status, cat, msg: messages.append((status, msg)))
     fmu = cls(guid=md.guid, unzipDirectory=unzip, modelIdentifier="pvpdw_biped", instanceName="t")
     fmu.instantiate(callbacks=cb)
     fmu._keep = cb
@@ -298,6 +292,18 @@ def test_external_torque_drives_the_robot_with_the_law_off(sim, reference):
     assert len(run.steps) == 3 and not run.fell
     off = sim.run(t_end=3, state=reference["state_plus"], params={"pvpdw_on": False, "phi": 0.0})
     assert all(abs(s["dE"]) < 1e-12 for s in off.steps)   # nothing drives it: no input work
+
+
+def test_two_simulators_log_to_their_own_messages(fmu_path):
+    """Log messages go to the instance that sent them, also after another one is freed."""
+    a, b = Simulator(fmu_path), Simulator(fmu_path)
+    ra = a.run_steps(3, state=(-0.25, 0.25, 0.1, 0.1))        # falls
+    a.close()
+    rb = b.run_steps(3, state=(-0.25, 0.25, 0.2, 0.2))        # falls, at another time
+    assert ra.fell and rb.fell and ra.reason != rb.reason
+    assert rb.reason in [m for _, _, m in b.messages]
+    assert not any(ra.reason == m for _, _, m in b.messages)
+    b.close()
 
 
 def test_solver_counters_are_published(sim):

@@ -15,12 +15,10 @@ from typing import Iterable, Mapping, Sequence
 import fmpy
 import numpy as np
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,
-                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
-                       fmi2Discard, fmi2Integer, fmi2Real, fmi2True, fmi2ValueReference,
-                       fmi2Warning, free)
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import (FMU2Slave, fmi2Discard, fmi2Integer, fmi2Real, fmi2True,
+                       fmi2ValueReference, fmi2Warning)
 
+from pvpdw_cosim.fmi_logging import make_callbacks, release
 from pvpdw_cosim.fmu import ensure_fmu
 from pvpdw_cosim.model.variables import load
 
@@ -98,11 +96,8 @@ class Simulator:
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
         self.messages: list[tuple[int, str, str]] = []
-        self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self._callbacks))
+        messages = self.messages
+        self._callbacks, self._log_key = make_callbacks(lambda *m: messages.append(m))
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName="pvpdw")
@@ -120,13 +115,11 @@ class Simulator:
         self._count_buf = (fmi2Integer * 1)()
 
     # ------------------------------------------------------------------ plumbing
-    def _log(self, env, name, status, category, message) -> None:
-        self.messages.append((status, category.decode(), message.decode()))
-
     def close(self) -> None:
         """Free the instance and delete the extracted FMU."""
         if self.fmu is not None:
             self.fmu.freeInstance()
+            release(self._log_key)
             self.fmu = None
             shutil.rmtree(self._unzip, ignore_errors=True)
 
