@@ -116,12 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pvpdw", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name) if name != __name__ else sys.modules[__name__]
-        except ModuleNotFoundError as e:
-            if e.name and name.startswith(e.name):
-                continue  # feature not installed in this build
-            raise
+        module = sys.modules[__name__] if name == __name__ else importlib.import_module(name)
         module.add_parsers(sub)
     return parser
 

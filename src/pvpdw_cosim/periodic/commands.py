@@ -98,7 +98,8 @@ def add_parsers(subparsers) -> None:
     c.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory (default out/continue_NAME)")
     c.add_argument("--sweep", type=Path, default=None, metavar="FILE",
-                   help="simulation sweep CSV (columns param, alpha) to overlay")
+                   help="simulation sweep to overlay: a `pvpdw sweep` file (.jsonl or "
+                        ".meta.json) or a CSV with columns param, alpha")
     c.add_argument("--ds-max", type=float, default=0.04, help="largest continuation step")
     c.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     _add_common(c)

@@ -17,7 +17,19 @@ MARKERS = {"PD": ("o", "red"), "fold": ("s", "black"), "NS": ("D", "magenta"),
 
 
 def read_sweep(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(param, alpha) columns of a simulation sweep CSV."""
+    """(param, alpha) of every recorded step of a simulation sweep: the harness's sweep files
+    (`pvpdw sweep`: NAME.jsonl or NAME.meta.json) or a CSV with columns param, alpha."""
+    path = Path(path)
+    if path.name.endswith((".jsonl", ".meta.json")):
+        from pvpdw_cosim.harness.sweep import read_records
+        data = path.with_name(path.name.removesuffix(".meta.json") + ".jsonl") \
+            if path.name.endswith(".meta.json") else path
+        pairs = [(r["value"], a) for r in read_records(data) if not r["fell"]
+                 for a in r["steps"].get("alpha", [])]
+        if not pairs:
+            raise ValueError(f"{path}: the sweep has no recorded steps")
+        x, y = zip(*pairs)
+        return np.array(x, dtype=float), np.array(y, dtype=float)
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     if not rows or not {"param", "alpha"} <= set(rows[0]):
