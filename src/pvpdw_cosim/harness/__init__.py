@@ -6,7 +6,6 @@ FMU's outputs (`stick`).
 
     gait.py      steady-gait finder by simulation, period detection, cycle values
     sweep.py     parameter sweeps with state carry-over, JSON-lines output, resume, parallel
-    progress.py  a plain progress bar on stderr
     stick.py     the biped's points from hip position and angles (for drawing only)
     figures.py   the paper's Figs. 4-9
     animate.py   a GIF of the biped walking

@@ -35,7 +35,7 @@ from typing import Callable, Mapping, Sequence
 
 from pvpdw_cosim.harness.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
                                       Gait, find_gait, full_params, settle)
-from pvpdw_cosim.harness.progress import Progress
+from pvpdw_cosim.progress import Progress
 from pvpdw_cosim.model.variables import load
 
 FORMAT = "pvpdw-sweep/1"

@@ -27,7 +27,7 @@ from . import stability
 from .collocation import Scheme, periodic_residual, step_model
 from .gait import (GaitNotFound, PeriodicGait, doubling_direction, find_gait, minimal_period,
                    solve_gait)
-from .progress import Progress
+from pvpdw_cosim.progress import Progress
 
 DISCRETE = ("margin:early_strike", "margin:fall")   # on/off tests, located by bisection
 
@@ -278,7 +278,7 @@ def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tupl
             branch.points.append(nxt)
         cur = branch.points[-1]
         if progress is not None:
-            progress.update((cur.param - bounds[0]) / (bounds[1] - bounds[0]),
+            progress.update_fraction(0, (cur.param - bounds[0]) / (bounds[1] - bounds[0]),
                             f"{label}period {system.k} {system.name}={cur.param:.5f} "
                             f"points {len(branch.points)}")
         ds = min(ds * (1.5 if iters <= 3 else 1.0 if iters <= 6 else 0.6), settings.ds_max)
@@ -371,7 +371,7 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
         base = {n: float(v) for n, v, d in zip(names, p0, defaults) if v != d and n != name}
     else:
         p0 = parameters.parameter_vector({**base, name: start})
-    bar = Progress(progress)
+    bar = Progress(["continuation"], [1000], enabled=progress, interval=2.0)
     try:
         gait = start_gait or gait_at(period, {**base, name: start}, scheme=scheme, codegen=codegen)
         sys1 = branch_system(name, gait.k, scheme, codegen)

@@ -1,4 +1,4 @@
-"""A plain progress bar on stderr for one or several sweeps at once.
+"""A plain progress bar on stderr for one or several long tasks at once (sweeps, continuation).
 
 On a terminal it redraws one line; otherwise (a log file, a pipe) it prints a line at most
 every `interval` seconds and when a sweep ends, so logs stay short.
@@ -30,8 +30,12 @@ class Progress:
         self.text[idx] = text
         self._draw()
 
+    def update_fraction(self, idx: int, fraction: float, text: str = "") -> None:
+        """Task `idx` is `fraction` (0..1) done: for tasks measured by a parameter range."""
+        self.update(idx, int(round(min(max(fraction, 0.0), 1.0) * self.totals[idx])), text)
+
     def finish(self, idx: int, text: str = "") -> None:
-        """Sweep `idx` ended (perhaps early, at a fall): its total becomes what it did."""
+        """Task `idx` ended (perhaps early, at a fall): its total becomes what it did."""
         self.totals[idx] = self.done[idx]
         self.text[idx] = text
         self._draw(force=True)
