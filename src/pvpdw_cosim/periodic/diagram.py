@@ -85,7 +85,9 @@ def bifurcation_diagram(analysis: Analysis, path: Path, sweep: Path | None = Non
     axes[0].set_ylabel("alpha [rad]")
     axes[1].set_ylabel("cycle speed v [m/s]")
     axes[2].set_ylabel("cycle specific resistance")
-    axes[2].set_xlabel(analysis.name)
+    from pvpdw_cosim.model.variables import load
+    unit = load()[analysis.name].unit
+    axes[2].set_xlabel(f"{analysis.name} [{unit}]" if unit else analysis.name)
     fixed = ", ".join(f"{k}={v:g}" for k, v in analysis.base.items())
     axes[0].set_title(f"Periodic gaits in {analysis.name}" + (f" ({fixed})" if fixed else "")
                       + "; solid stable, dashed unstable", fontsize=10)
