@@ -47,9 +47,12 @@ def generate_model_c(out_dir: Path) -> dict[str, ca.Function]:
 
 
 def guid(out_dir: Path, table: Table) -> str:
-    """A GUID fixed by the content of the generated model and the table."""
+    """A GUID fixed by the generated model, the table and the FMI layer's source, so FMU
+    states serialized by one build are refused by any other."""
+    from importlib import resources
     h = hashlib.sha256((out_dir / MODEL_C).read_bytes())
     h.update(repr(table.variables).encode())
+    h.update((resources.files("pvpdw_cosim.fmu_build") / "fmi2_biped.c").read_bytes())
     d = h.hexdigest()
     return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
 
