@@ -596,19 +596,8 @@ def casadi_rhs(params: dict[str, float] | None = None, buffer: bool = False):
         p[names.index(k)] = v
     u = np.zeros(2)
     if buffer:
-        buf, trigger = ode.buffer()
-        xa, ya = np.zeros(ode.size1_in(0)), np.zeros(ode.size1_out(0))
-        ua, pa = u.copy(), p.copy()
-        for i, a in enumerate((xa, ua, pa)):
-            buf.set_arg(i, memoryview(a))
-        buf.set_res(0, memoryview(ya))
-
-        def rhs(t, x):
-            xa[:] = x
-            trigger()
-            return ya.copy()
-        rhs._keep = (buf, trigger, xa, ya, ua, pa)   # the buffer reads these arrays
-        return rhs, ode, p
+        from pvpdw_cosim.periodic.model import buffered_rhs
+        return buffered_rhs(p, u), ode, p
 
     def rhs(t, x):
         return np.asarray(ode(x, u, p)).ravel()

@@ -25,6 +25,29 @@ def functions() -> dict[str, ca.Function]:
     return biped.functions()
 
 
+def buffered_rhs(p: np.ndarray, u: np.ndarray | None = None):
+    """solve_ivp-style rhs(t, x) of the stance dynamics through `Function.buffer()`.
+
+    Calling a CasADi Function as f(x, u, p) from Python converts every argument and result
+    (about 45 us a call); the buffer reads and writes preallocated arrays (about 1.3 us).
+    """
+    ode = functions()["ode"]
+    buf, trigger = ode.buffer()
+    xa, ya = np.zeros(ode.size1_in(0)), np.zeros(ode.size1_out(0))
+    ua = np.zeros(ode.size1_in(1)) if u is None else np.array(u, float)
+    pa = np.array(p, float)
+    for i, a in enumerate((xa, ua, pa)):
+        buf.set_arg(i, memoryview(a))
+    buf.set_res(0, memoryview(ya))
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        xa[:] = x
+        trigger()
+        return ya.copy()
+    rhs._keep = (buf, trigger, xa, ya, ua, pa)   # the buffer reads these arrays
+    return rhs
+
+
 def full_state(X: np.ndarray) -> np.ndarray:
     """States (rows) padded with zeros to biped's full state vector (work, abs_work unused)."""
     X = np.atleast_2d(np.asarray(X, float).T).T if np.ndim(X) == 1 else np.asarray(X, float)

@@ -66,14 +66,13 @@ def simulate_step(x_plus: np.ndarray, p: np.ndarray, rtol: float = 1e-12, atol: 
     over. Returns (step, None), (step, reason) for an unphysical impact, or (None, reason)
     if the robot falls or never strikes.
     """
-    ode = model.functions()["ode"]
-    u = np.zeros(model.N_INPUT)
+    rhs = model.buffered_rhs(p)
     x = np.zeros(model.N_STATE)
     x[:model.N_MECH] = x_plus
     heel, fall = _events(p)
     t, ts, xs, pieces = 0.0, [], [], []
     while True:
-        sol = solve_ivp(lambda _, y: np.asarray(ode(y, u, p)).ravel(), (t, t_max), x,
+        sol = solve_ivp(rhs, (t, t_max), x,
                         method="DOP853", rtol=rtol, atol=atol, events=(heel, fall),
                         dense_output=True)
         pieces.append(sol.sol)
