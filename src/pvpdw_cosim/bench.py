@@ -857,29 +857,24 @@ def _periodic():
     except ImportError:
         return None
     need = {gait: ("find_gait", "periodic_bvp"),
-            continuation: ("branch_system", "first_point", "trace", "Settings"), model: ("functions",)}
+            continuation: ("branch_system", "first_point", "trace", "Settings"), model: ("functions", "rhs_calls")}
     if all(hasattr(mod, n) for mod, names in need.items() for n in names):
         return gait, continuation, model
     return None
 
 
 class _CountOde:
-    """Counts calls of biped's ode made through periodic.model.functions() (the guess simulation)."""
+    """Counts the guess simulation's ode calls (periodic.model.buffered_rhs) inside the block."""
 
     def __init__(self, model) -> None:
-        self.fns, self.calls = model.functions(), 0
+        self.model, self.calls = model, 0
 
     def __enter__(self):
-        ode = self._ode = self.fns["ode"]
-
-        def counted(*a, **kw):
-            self.calls += 1
-            return ode(*a, **kw)
-        self.fns["ode"] = counted
+        self._start = self.model.rhs_calls()
         return self
 
     def __exit__(self, *exc) -> None:
-        self.fns["ode"] = self._ode
+        self.calls = self.model.rhs_calls() - self._start
 
 
 def _colloc_points(gait_mod, k: int = 1) -> int:

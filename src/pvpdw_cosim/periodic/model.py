@@ -25,6 +25,14 @@ def functions() -> dict[str, ca.Function]:
     return biped.functions()
 
 
+_RHS_CALLS = [0]
+
+
+def rhs_calls() -> int:
+    """How many times the rhs functions made by `buffered_rhs` were called in this process."""
+    return _RHS_CALLS[0]
+
+
 def buffered_rhs(p: np.ndarray, u: np.ndarray | None = None):
     """solve_ivp-style rhs(t, x) of the stance dynamics through `Function.buffer()`.
 
@@ -41,6 +49,7 @@ def buffered_rhs(p: np.ndarray, u: np.ndarray | None = None):
     buf.set_res(0, memoryview(ya))
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        _RHS_CALLS[0] += 1
         xa[:] = x
         trigger()
         return ya.copy()
