@@ -73,6 +73,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
               f"{s['v']:9.6f} {s['dE']:9.6f} {s['SR']:9.6f} {s['impulse_y']:12.6f}")
     if run.fell:
         print(f"the run ended early: {run.reason}")
+    elif len(run.steps) > 2:
+        drift = abs(run.steps[-1]["alpha"] - run.steps[0]["alpha"])
+        print(f"The run starts on the 1-period gait of Table I, which is flip-unstable under this "
+              f"model's heel strike (alpha has drifted by {drift:.1e} rad); `pvpdw gait` follows it "
+              f"to the stable 2-period gait.")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     png = plot_run(run, out / "pvpdw_demo.png",
