@@ -343,3 +343,20 @@ def test_late_swing_scuffing_crossing_is_not_a_heel_strike(fmu_path, sim, p_defa
     assert cs.steps[0]["t_impact"] == pytest.approx(t_ref, abs=1e-8)
     assert impact_times(me)[0] == pytest.approx(t_ref, abs=1e-6)
     assert cs.steps[0]["alpha"] == pytest.approx(ref.y_events[0][0][0], abs=1e-8)
+
+
+def test_a_non_physical_heel_strike_ends_the_run_in_both_interfaces(fmu_path, sim, p_default):
+    """A strike that would pull the foot into the ground (vertical impulse < 0) is an error of
+    the gait: CS ends with fmi2Discard at the strike, ME with terminateSimulation."""
+    from pvpdw_cosim.model import biped
+    a, rates = 0.357, (-0.866, 1.378)
+    _, impulse, lift, _, _ = biped.functions()["impact"]([a, -a, *rates, 0, 0], p_default)
+    assert float(impulse[1]) < 0                     # the case this test is about
+    start = (a, -a - 0.002, *rates)                   # 2 mrad before the guard, closing on it
+    run = sim.run_steps(3, state=start)
+    assert run.fell and "non-physical heel strike" in run.reason and "vertical impulse" in run.reason
+    assert 0 < run.end_time < 0.01
+    me = fmpy.simulate_fmu(str(fmu_path), fmi_type="ModelExchange", stop_time=1.0, output_interval=1e-3,
+                           start_values=dict(zip(("theta1", "theta2", "dtheta1", "dtheta2"), start)),
+                           output=["step_count"])
+    assert me["time"][-1] == pytest.approx(run.end_time, abs=2e-3)   # stopped at the strike, not at 1 s
