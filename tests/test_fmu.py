@@ -111,7 +111,8 @@ def test_heel_strike_times_do_not_depend_on_interface_or_step(fmu_path, dt):
     assert np.max(np.abs(ref.column("t_impact") - t_cs)) < 1e-12   # bit-level: dense output
 
 
-def _instance(fmu_path, cls, tmp_path_factory, messages):
+def _instance(fmu_path, cls, tmp_path_factory, messages, initialize=False):
+    """A raw fmpy instance whose log messages go to `messages`; optionally initialized."""
     from pvpdw_cosim.fmi_logging import make_callbacks
     md = fmpy.read_model_description(str(fmu_path))
     unzip = fmpy.extract(str(fmu_path), str(tmp_path_factory.mktemp("fmu")))
@@ -120,6 +121,10 @@ def _instance(fmu_path, cls, tmp_path_factory, messages):
     fmu.instantiate(callbacks=cb)
     fmu._keep = cb
     vr = {v.name: v.valueReference for v in md.modelVariables}
+    if initialize:
+        fmu.setupExperiment(startTime=0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
     return fmu, vr
 
 
@@ -130,10 +135,7 @@ def _c(x):
 
 def test_directional_derivatives_match_finite_differences(fmu_path, tmp_path_factory):
     msgs: list = []
-    fmu, vr = _instance(fmu_path, FMU2Model, tmp_path_factory, msgs)
-    fmu.setupExperiment(startTime=0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
+    fmu, vr = _instance(fmu_path, FMU2Model, tmp_path_factory, msgs, initialize=True)
     fmu.newDiscreteStates()
     fmu.enterContinuousTimeMode()
     states = ["theta1", "theta2", "dtheta1", "dtheta2", "work", "abs_work"]
@@ -165,10 +167,7 @@ def test_directional_derivatives_match_finite_differences(fmu_path, tmp_path_fac
 
 def test_get_set_and_serialized_state_restore_a_run_bit_for_bit(fmu_path, tmp_path_factory):
     msgs: list = []
-    fmu, vr = _instance(fmu_path, FMU2Slave, tmp_path_factory, msgs)
-    fmu.setupExperiment(startTime=0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
+    fmu, vr = _instance(fmu_path, FMU2Slave, tmp_path_factory, msgs, initialize=True)
     watch = [vr[n] for n in ("theta1", "theta2", "dtheta1", "dtheta2", "E", "t_impact_last", "alpha_last")]
     t = 0.0
     for _ in range(37):
