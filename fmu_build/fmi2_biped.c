@@ -65,6 +65,8 @@ typedef struct {
     double t_step_start;  /* time of the heel strike that began the current step */
     double alpha_prev;    /* -theta1 just after that heel strike */
     int outputs_dirty;
+    int vectors_dirty;    /* pv, uv must be rebuilt from r, bv */
+    double pv[N_PARAMS], uv[N_INPUTS];
     int terminate_requested;
     double last_successful_time;
     Integrator ig;
@@ -108,28 +110,35 @@ static int check_state(Model *m, const char *fn, int allowed) {
 }
 
 /* ------------------------------------------------------------------ model calls */
-static void param_vector(const Model *m, double *p) {
-    for (int i = 0; i < N_PARAMS; i++) p[i] = PARAM_VR[i] >= 0 ? m->r[PARAM_VR[i]] : 0.0;
+/* The parameter and input vectors the CasADi functions take, rebuilt only after a setter
+ * changed them (every right-hand-side evaluation reads them). */
+static void refresh_vectors(Model *m) {
+    for (int i = 0; i < N_PARAMS; i++) m->pv[i] = PARAM_VR[i] >= 0 ? m->r[PARAM_VR[i]] : 0.0;
     for (int i = 0; i < N_BOOLEAN; i++)
-        if (BOOLEAN_PARAM_INDEX[i] >= 0) p[BOOLEAN_PARAM_INDEX[i]] = m->bv[i] ? 1.0 : 0.0;
+        if (BOOLEAN_PARAM_INDEX[i] >= 0) m->pv[BOOLEAN_PARAM_INDEX[i]] = m->bv[i] ? 1.0 : 0.0;
+    for (int i = 0; i < N_INPUTS; i++) m->uv[i] = m->r[INPUT_VR[i]];
+    m->vectors_dirty = 0;
 }
 
-static void input_vector(const Model *m, double *u) {
-    for (int i = 0; i < N_INPUTS; i++) u[i] = m->r[INPUT_VR[i]];
+static const double *params(Model *m) {
+    if (m->vectors_dirty) refresh_vectors(m);
+    return m->pv;
+}
+
+static const double *inputs(Model *m) {
+    if (m->vectors_dirty) refresh_vectors(m);
+    return m->uv;
 }
 
 static void ode(Model *m, const double *x, double *xdot) {
-    double p[N_PARAMS], u[N_INPUTS];
-    param_vector(m, p);
-    input_vector(m, u);
+    const double *p = params(m), *u = inputs(m);
     m->arg[0] = x; m->arg[1] = u; m->arg[2] = p;
     m->res[0] = xdot;
     pvpdw_ode(m->arg, m->res, m->iw, m->w, 0);
 }
 
 static void indicators(Model *m, const double *x, double *z) {
-    double p[N_PARAMS];
-    param_vector(m, p);
+    const double *p = params(m);
     m->arg[0] = x; m->arg[1] = p;
     m->res[0] = z;
     pvpdw_indicators(m->arg, m->res, m->iw, m->w, 0);
@@ -148,13 +157,11 @@ static void set_x(Model *m, const double *x) {
 
 /* Derivatives and continuous outputs at the visible state. */
 static void update_outputs(Model *m) {
-    double x[NX], xdot[NX], y[N_OUTPUTS], p[N_PARAMS], u[N_INPUTS];
+    double x[NX], xdot[NX], y[N_OUTPUTS];
     if (!m->outputs_dirty) return;
     get_x(m, x);
     ode(m, x, xdot);
-    param_vector(m, p);
-    input_vector(m, u);
-    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p; m->arg[3] = &m->x_foot;
+    m->arg[0] = x; m->arg[1] = inputs(m); m->arg[2] = params(m); m->arg[3] = &m->x_foot;
     m->res[0] = y;
     pvpdw_outputs(m->arg, m->res, m->iw, m->w, 0);
     for (int i = 0; i < NX; i++) m->r[DERIVATIVE_VR[i]] = xdot[i];
@@ -172,9 +179,9 @@ static int is_heel_strike(const double *x) {
  * step bookkeeping, write the post-impact state to x. Returns 0, or 1 with `reason` filled
  * when the impact is not physical. */
 static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
-    double p[N_PARAMS], xp[NX], imp[2], lift, eloss, dxf, desc[4];
+    double xp[NX], imp[2], lift, eloss, dxf, desc[4];
     double alpha = x[0], T = t - m->t_step_start;
-    param_vector(m, p);
+    const double *p = params(m);
     m->arg[0] = x; m->arg[1] = p;
     m->res[0] = xp; m->res[1] = imp; m->res[2] = &lift; m->res[3] = &eloss; m->res[4] = &dxf;
     pvpdw_impact(m->arg, m->res, m->iw, m->w, 0);
@@ -225,9 +232,7 @@ static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
     return 0;
 }
 
-static void fall_reason(Model *m, double t, const double *x, char *reason, size_t n) {
-    double p[N_PARAMS];
-    param_vector(m, p);
+static void fall_reason(const Model *m, double t, const double *x, char *reason, size_t n) {
     snprintf(reason, n, "the biped fell at t = %.12g s (theta1 = %.6g, theta2 = %.6g rad; hip below "
              "y_hip_min = %g m or a leg past horizontal)", t, x[0], x[1], m->r[VR_y_hip_min]);
 }
@@ -512,6 +517,7 @@ static void set_defaults(Model *m) {
     m->time = 0;
     m->x_foot = 0;
     m->outputs_dirty = 1;
+    m->vectors_dirty = 1;
     m->terminate_requested = 0;
     m->last_successful_time = 0;
     memset(&m->ig, 0, sizeof m->ig);
@@ -605,6 +611,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real
     if (tolDefined) {
         if (real_check(VR_tol, tol, buf, sizeof buf)) return FAIL(m, "fmi2SetupExperiment: tolerance: %s", buf);
         m->r[VR_tol] = tol;
+        m->vectors_dirty = 1;
     }
     m->time = t0;
     return fmi2OK;
@@ -719,6 +726,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     }
     if (input_changed) m->ig.valid = 0; /* the solver restarts from the current state */
     m->outputs_dirty = 1;
+    m->vectors_dirty = 1;
     return fmi2OK;
 }
 
@@ -745,6 +753,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     }
     for (size_t i = 0; i < n; i++) m->bv[vr[i]] = value[i] ? fmi2True : fmi2False;
     m->outputs_dirty = 1;
+    m->vectors_dirty = 1;
     return fmi2OK;
 }
 
@@ -873,7 +882,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         fmi2Real dvU[]) {
     enum { NROW = NX + N_OUTPUTS, NCOL = NX + N_INPUTS };
     Model *m = (Model *)c;
-    double J[NROW * NCOL], x[NX], u[N_INPUTS], p[N_PARAMS];
+    double J[NROW * NCOL], x[NX];
     if (!check_state(m, "fmi2GetDirectionalDerivative", ST_INIT | ST_RUNNING)) return fmi2Error;
     if ((nU && (!vU || !dvU)) || (nK && (!vK || !dvK))) return FAIL(m, "fmi2GetDirectionalDerivative: null array");
     for (size_t k = 0; k < nK; k++) {
@@ -885,9 +894,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
         if (row_of(vU[i]) < 0)
             return FAIL(m, "fmi2GetDirectionalDerivative: value reference %u is not a derivative or a continuous output", (unsigned)vU[i]);
     get_x(m, x);
-    input_vector(m, u);
-    param_vector(m, p);
-    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p; m->arg[3] = &m->x_foot;
+    m->arg[0] = x; m->arg[1] = inputs(m); m->arg[2] = params(m); m->arg[3] = &m->x_foot;
     m->res[0] = J;
     pvpdw_jacobian(m->arg, m->res, m->iw, m->w, 0);
     for (size_t i = 0; i < nU; i++) {
