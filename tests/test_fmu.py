@@ -359,3 +359,17 @@ def test_a_non_physical_heel_strike_ends_the_run_in_both_interfaces(fmu_path, si
                            start_values=dict(zip(("theta1", "theta2", "dtheta1", "dtheta2"), start)),
                            output=["step_count"])
     assert me["time"][-1] == pytest.approx(run.end_time, abs=2e-3)   # stopped at the strike, not at 1 s
+
+
+def test_a_communication_step_with_two_strikes_is_redone_and_loses_nothing(sim, monkeypatch):
+    """With the gait-following step forced to 2.5 step periods every communication step holds
+    two heel strikes; the Simulator redoes it in halves from a saved FMU state, and the records
+    are those of the normal run, bit for bit (the FMU's results do not depend on the step)."""
+    import pvpdw_cosim.simulate as simulate
+    normal = sim.run_steps(12)
+    monkeypatch.setattr(simulate, "COMM_STEP_FRACTION", 2.5)
+    redone = sim.run_steps(12)
+    assert [s["t_impact"] for s in redone.steps] == [s["t_impact"] for s in normal.steps]
+    assert [s["state_plus"] for s in redone.steps] == [s["state_plus"] for s in normal.steps]
+    with pytest.raises(ValueError, match="two heel strikes"):
+        sim.run(t_end=10, series_dt=3.0)      # a time series cannot be redone: refuse it

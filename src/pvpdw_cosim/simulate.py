@@ -233,7 +233,10 @@ class Simulator:
                 saved = self._save_state(saved)
             ok = self._advance(h)
             new = self._step_count()
-            if ok and new > count + 1 and not series_dt:
+            if ok and new > count + 1:
+                if series_dt:
+                    raise ValueError(f"series_dt = {series_dt} s holds two heel strikes (at t = "
+                                     f"{self.time:.6g} s); use a shorter series_dt")
                 # two heel strikes in one communication step: redo it in halves
                 self.fmu.setFMUstate(saved)
                 self.time -= h
