@@ -206,6 +206,7 @@ def test_get_set_and_serialized_state_restore_a_run_bit_for_bit(fmu_path, tmp_pa
 @pytest.mark.parametrize("name,value,needle", [
     ("m", float("nan"), "not a finite number"),
     ("m", -1.0, "outside its valid range"),
+    ("m_T", 0.0, "outside its valid range"),
     ("a", 0.0, "outside its valid range"),
     ("R", 0.0, "outside its valid range"),
     ("g", float("inf"), "not a finite number"),

@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     from pvpdw_cosim.fmu import BuildError
     try:
         return int(args.func(args) or 0)
-    except (UserError, ValueError, BuildError, FileNotFoundError) as e:
+    except (UserError, ValueError, BuildError, OSError) as e:
         msg = str(e).strip().splitlines()
         print(f"pvpdw: error: {msg[0] if msg else type(e).__name__}", file=sys.stderr)
         if len(msg) > 1 and isinstance(e, BuildError):
