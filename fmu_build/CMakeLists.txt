@@ -15,7 +15,7 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 # Only the fmi2* functions are exported; the CasADi functions stay internal.
-add_library(${MODEL_IDENTIFIER} SHARED fmi2_biped.c pvpdw_model.c)
+add_library(${MODEL_IDENTIFIER} SHARED fmi2_biped.c cosim_solver.c pvpdw_model.c)
 target_include_directories(${MODEL_IDENTIFIER} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(${MODEL_IDENTIFIER} PRIVATE CASADI_SYMBOL_EXPORT=)
 set_target_properties(${MODEL_IDENTIFIER} PROPERTIES PREFIX "" C_VISIBILITY_PRESET hidden

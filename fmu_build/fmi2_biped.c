@@ -5,8 +5,8 @@
  * ode, jacobian, outputs, indicators, impact, descriptors) and its variables from the
  * generated header model_vars.h (written from model/variables.toml). This file holds only
  * the FMI plumbing: the instance and its state machine, setters and getters with checks,
- * the heel-strike event logic, the co-simulation solver (Dormand-Prince 5(4) with dense
- * output and event location) and FMU state handling.
+ * the heel-strike event logic, co-simulation on top of the solver in cosim_solver.c
+ * (Dormand-Prince 5(4) with dense output and event location) and FMU state handling.
  */
 #include <float.h>
 #include <math.h>
@@ -16,6 +16,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "cosim_solver.h"
 #include "fmi2Functions.h"
 #include "model_vars.h"
 #include "pvpdw_model.h"
@@ -34,23 +35,6 @@ typedef enum {
 } ModelState;
 #define ST_ANY (ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_CONT | ST_STEP_DONE | ST_STEP_FAILED | ST_TERMINATED)
 #define ST_RUNNING (ST_EVENT | ST_CONT | ST_STEP_DONE | ST_STEP_FAILED)
-
-/* The co-simulation integrator runs ahead of the communication points on its own step
- * sequence; communication points are read off its dense output, so results do not depend
- * on the communication step size. */
-typedef struct {
-    double t, x[NX], f[NX]; /* integrator point and f(t, x) (first stage, FSAL) */
-    double h;               /* next step size to try */
-    int valid;              /* 0: restart from the visible state */
-    /* last accepted segment [t0, t0 + hs] with dense-output coefficients */
-    int have_seg;
-    double t0, hs, t1, r[5][NX]; /* polynomial on [t0, t0 + hs], valid up to t1 */
-    /* a heel strike or failure found inside the segment, at t_ev */
-    int pending;            /* 0 none, 1 heel strike, 2 failure */
-    double t_ev, x_ev[NX];
-    char reason[200];
-    long n_rhs, n_steps, n_rejected;
-} Integrator;
 
 typedef struct {
     /* ---- everything from here on is the FMU state (copied by get/set FMU state) */
@@ -275,175 +259,36 @@ static const char *consistency_check(Model *m, char *buf, size_t n) {
     return NULL;
 }
 
-/* ------------------------------------------------------------------ co-simulation solver */
-/* Dormand-Prince 5(4) tableau (Hairer, Norsett & Wanner), with its dense output. */
-static const double A21 = 1.0 / 5;
-static const double A31 = 3.0 / 40, A32 = 9.0 / 40;
-static const double A41 = 44.0 / 45, A42 = -56.0 / 15, A43 = 32.0 / 9;
-static const double A51 = 19372.0 / 6561, A52 = -25360.0 / 2187, A53 = 64448.0 / 6561, A54 = -212.0 / 729;
-static const double A61 = 9017.0 / 3168, A62 = -355.0 / 33, A63 = 46732.0 / 5247, A64 = 49.0 / 176,
-                    A65 = -5103.0 / 18656;
-static const double A71 = 35.0 / 384, A73 = 500.0 / 1113, A74 = 125.0 / 192, A75 = -2187.0 / 6784,
-                    A76 = 11.0 / 84;
-static const double E1 = 71.0 / 57600, E3 = -71.0 / 16695, E4 = 71.0 / 1920, E5 = -17253.0 / 339200,
-                    E6 = 22.0 / 525, E7 = -1.0 / 40;
-static const double D1 = -12715105075.0 / 11282082432.0, D3 = 87487479700.0 / 32700410799.0,
-                    D4 = -10690763975.0 / 1880347072.0, D5 = 701980252875.0 / 199316789632.0,
-                    D6 = -1453857185.0 / 822651844.0, D7 = 69997945.0 / 29380423.0;
+/* ------------------------------------------------------------------ co-simulation solver glue */
+/* The biped as cosim_solver.c sees it: built on the stack for each call, so the FMU state
+ * holds no function pointers. */
+static void rhs_cb(void *ctx, const double *x, double *xdot) { ode((Model *)ctx, x, xdot); }
 
-static void dense(const Integrator *ig, double t, double *x) {
-    const double s = (t - ig->t0) / ig->hs, s1 = 1.0 - s;
-    for (int i = 0; i < NX; i++)
-        x[i] = ig->r[0][i] + s * (ig->r[1][i] + s1 * (ig->r[2][i] + s * (ig->r[3][i] + s1 * ig->r[4][i])));
+static void guards_cb(void *ctx, const double *x, double *g) {
+    double z[N_INDICATORS];
+    indicators((Model *)ctx, x, z);
+    g[0] = z[0];   /* heel strike: the indicator rises through 0 */
+    g[1] = -z[1];  /* fall: the indicator drops through 0 */
+}
+
+static int accept_cb(void *ctx, int which, const double *x) {
+    (void)ctx;
+    return which != 0 || is_heel_strike(x); /* step over the scuffing crossing */
+}
+
+/* |input power| has a kink where theta_H' changes sign (swing-leg retraction) */
+static double kink_cb(void *ctx, const double *x) { (void)ctx; return x[2] - x[3]; }
+
+static OdeProblem problem(Model *m) {
+    OdeProblem pb = {m, rhs_cb, guards_cb, accept_cb, kink_cb};
+    return pb;
 }
 
 static void ig_restart(Model *m) {
-    Integrator *ig = &m->ig;
-    ig->t = m->time;
-    get_x(m, ig->x);
-    ode(m, ig->x, ig->f);
-    ig->n_rhs++;
-    if (!(ig->h > 0)) ig->h = 1e-3;
-    ig->valid = 1;
-    ig->have_seg = 0;
-    ig->pending = 0;
-}
-
-/* Guard value of one indicator: heel strike crosses upward, a fall downward. */
-static double guard(Model *m, const double *x, int which) {
-    double z[N_INDICATORS];
-    indicators(m, x, z);
-    return which == 0 ? z[0] : -z[1];
-}
-
-/* Upward crossing of guard `which` in [a, b] (ga < 0 <= gb): Illinois method on the dense
- * output. Returns a time where the guard is reached (>= 0), within 1e-13 s of the root. */
-static double locate(Model *m, int which, double a, double b, double fa, double fb) {
     double x[NX];
-    int side = 0;
-    for (int it = 0; it < 200 && b - a > 1e-13; it++) {
-        double c = (a * fb - b * fa) / (fb - fa), fc;
-        if (!(c > a && c < b)) c = 0.5 * (a + b);
-        dense(&m->ig, c, x);
-        fc = guard(m, x, which);
-        if (fc >= 0) { b = c; fb = fc; if (side == 1) fa *= 0.5; side = 1; }
-        else { a = c; fa = fc; if (side == -1) fb *= 0.5; side = -1; }
-    }
-    return b;
-}
-
-/* The earliest heel strike or fall inside the accepted segment, if any. Both indicators are
- * sampled together at NS + 1 points of the dense output; a crossing between two samples is
- * then located. A heel-strike crossing that fails is_heel_strike (the scuffing crossing when
- * the swing leg passes late) is ignored: the indicator stays >= 0 until it turns negative
- * again, so the next upward crossing is the next candidate. */
-static void scan_events(Model *m) {
-    enum { NS = 4 };
-    Integrator *ig = &m->ig;
-    double ts[NS + 1], g[NS + 1][2], x[NX], z[N_INDICATORS];
-    double t_hs = INFINITY, t_fall = INFINITY;
-    for (int k = 0; k <= NS; k++) {
-        ts[k] = k == NS ? ig->t1 : ig->t0 + ig->hs * k / NS;
-        dense(ig, ts[k], x);
-        indicators(m, x, z);
-        g[k][0] = z[0];
-        g[k][1] = -z[1];
-    }
-    for (int k = 1; k <= NS && t_hs == INFINITY; k++)
-        if (g[k - 1][0] < 0 && g[k][0] >= 0) {
-            double tr = locate(m, 0, ts[k - 1], ts[k], g[k - 1][0], g[k][0]);
-            dense(ig, tr, x);
-            if (is_heel_strike(x)) t_hs = tr;
-        }
-    for (int k = 1; k <= NS && t_fall == INFINITY; k++)
-        if (g[k - 1][1] < 0 && g[k][1] >= 0) t_fall = locate(m, 1, ts[k - 1], ts[k], g[k - 1][1], g[k][1]);
-    if (t_hs < INFINITY || t_fall < INFINITY) {
-        ig->pending = t_hs <= t_fall ? 1 : 2;
-        ig->t_ev = fmin(t_hs, t_fall);
-        dense(ig, ig->t_ev, ig->x_ev);
-        ig->t1 = ig->t_ev; /* the segment is valid up to the event */
-    }
-}
-
-/* One accepted step of the integrator, with the events inside it located. Returns 0, or -1
- * when the step size underflows or the right-hand side is not finite. */
-static int ig_step(Model *m, char *reason, size_t n) {
-    Integrator *ig = &m->ig;
-    const double tol = m->r[VR_tol];
-    double k2[NX], k3[NX], k4[NX], k5[NX], k6[NX], k7[NX], xs[NX], x1[NX];
-    for (int attempt = 0; attempt < 100; attempt++) {
-        const double h = ig->h, *k1 = ig->f, *x = ig->x;
-        double err = 0;
-        int i;
-        if (!(ig->t + h > ig->t)) { /* below the resolution of t (t huge, h tiny or not finite) */
-            snprintf(reason, n, "step size %g underflows at t = %.12g s", h, ig->t);
-            return -1;
-        }
-        for (i = 0; i < NX; i++) xs[i] = x[i] + h * A21 * k1[i];
-        ode(m, xs, k2);
-        for (i = 0; i < NX; i++) xs[i] = x[i] + h * (A31 * k1[i] + A32 * k2[i]);
-        ode(m, xs, k3);
-        for (i = 0; i < NX; i++) xs[i] = x[i] + h * (A41 * k1[i] + A42 * k2[i] + A43 * k3[i]);
-        ode(m, xs, k4);
-        for (i = 0; i < NX; i++) xs[i] = x[i] + h * (A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]);
-        ode(m, xs, k5);
-        for (i = 0; i < NX; i++)
-            xs[i] = x[i] + h * (A61 * k1[i] + A62 * k2[i] + A63 * k3[i] + A64 * k4[i] + A65 * k5[i]);
-        ode(m, xs, k6);
-        for (i = 0; i < NX; i++)
-            x1[i] = x[i] + h * (A71 * k1[i] + A73 * k3[i] + A74 * k4[i] + A75 * k5[i] + A76 * k6[i]);
-        ode(m, x1, k7);
-        ig->n_rhs += 6;
-        for (i = 0; i < NX; i++) {
-            double e = h * (E1 * k1[i] + E3 * k3[i] + E4 * k4[i] + E5 * k5[i] + E6 * k6[i] + E7 * k7[i]);
-            double sc = tol + tol * fmax(fabs(x[i]), fabs(x1[i]));
-            err += (e / sc) * (e / sc);
-        }
-        err = sqrt(err / NX);
-        if (!isfinite(err)) err = 1e10;
-        if (err <= 1.0) {
-            Integrator *g = ig;
-            for (i = 0; i < NX; i++) {
-                double d = x1[i] - x[i];
-                g->r[0][i] = x[i];
-                g->r[1][i] = d;
-                g->r[2][i] = h * k1[i] - d;
-                g->r[3][i] = d - h * k7[i] - g->r[2][i];
-                g->r[4][i] = h * (D1 * k1[i] + D3 * k3[i] + D4 * k4[i] + D5 * k5[i] + D6 * k6[i] + D7 * k7[i]);
-            }
-            g->t0 = ig->t;
-            g->hs = h;
-            g->t1 = ig->t + h;
-            g->have_seg = 1;
-            ig->t += h;
-            memcpy(ig->x, x1, sizeof x1);
-            memcpy(ig->f, k7, sizeof k7);
-            ig->n_steps++;
-            ig->h = h * fmin(5.0, fmax(0.2, 0.9 * pow(fmax(err, 1e-10), -0.2)));
-            break;
-        }
-        ig->n_rejected++;
-        ig->h = h * fmax(0.1, 0.9 * pow(err, -0.2));
-        {
-            /* |input power| has a kink where theta_H' changes sign (swing-leg retraction):
-             * end the next try just past it rather than shrinking the step blindly. */
-            const double k0 = x[2] - x[3], kend = x1[2] - x1[3];
-            if (k0 * kend < 0) {
-                const double frac = k0 / (k0 - kend);
-                ig->h = fmax(ig->h, h * fmin(0.9, frac * 1.001 + 1e-12));
-            }
-        }
-        if (ig->h < 1e-14 * fmax(1.0, fabs(ig->t))) {
-            snprintf(reason, n, "step size underflow at t = %.12g s (the motion is singular or not finite)", ig->t);
-            return -1;
-        }
-    }
-    if (!ig->have_seg || ig->t1 != ig->t) {
-        snprintf(reason, n, "no accepted step at t = %.12g s after 100 tries", ig->t);
-        return -1;
-    }
-    scan_events(m);
-    return 0;
+    OdeProblem pb = problem(m);
+    get_x(m, x);
+    solver_start(&m->ig, &pb, m->time, x);
 }
 
 /* A run-ending failure at time t (state x): log it, keep the time, refuse further steps. */
@@ -469,6 +314,7 @@ static void update_counters(Model *m) {
 /* Advance the co-simulation to `target`; the visible state is read off the dense output. */
 static fmi2Status cs_advance(Model *m, double target) {
     Integrator *ig = &m->ig;
+    const OdeProblem pb = problem(m);
     char reason[256];
     double x[NX];
     long guard_steps = 0;
@@ -482,12 +328,7 @@ static fmi2Status cs_advance(Model *m, double target) {
             }
             if (heel_strike(m, ig->t_ev, x, reason, sizeof reason))
                 return step_failure(m, ig->t_ev, ig->x_ev, reason);
-            ig->t = ig->t_ev;
-            memcpy(ig->x, x, sizeof x);
-            ode(m, ig->x, ig->f);
-            ig->n_rhs++;
-            ig->pending = 0;
-            ig->have_seg = 0;
+            solver_start(ig, &pb, ig->t_ev, x); /* after the impact, as from a new start */
             continue;
         }
         if ((ig->have_seg && target <= ig->t1) || (!ig->have_seg && target <= ig->t)) break;
@@ -495,12 +336,10 @@ static fmi2Status cs_advance(Model *m, double target) {
             snprintf(reason, sizeof reason, "more than 1e7 solver steps in one communication step at t = %.12g s", ig->t);
             return step_failure(m, ig->t, ig->x, reason);
         }
-        if (ig_step(m, reason, sizeof reason) < 0) {
-            dense(ig, ig->t0, x);
+        if (solver_step(ig, &pb, m->r[VR_tol], reason, sizeof reason) < 0)
             return step_failure(m, ig->t, ig->x, reason);
-        }
     }
-    if (ig->have_seg) dense(ig, target, x);
+    if (ig->have_seg) solver_dense(ig, target, x);
     else memcpy(x, ig->x, sizeof x);
     set_x(m, x);
     m->time = target;

@@ -9,8 +9,8 @@
  * FMI2_FUNCTION_PREFIX for static linking) and two builds of the model in one process cannot
  * clash.
  *
- * The CMake project next to it (CMakeLists.txt) compiles fmi2_biped.c and pvpdw_model.c
- * separately instead; both give the same binary behaviour.
+ * The CMake project next to it (CMakeLists.txt) compiles fmi2_biped.c, cosim_solver.c and
+ * pvpdw_model.c separately instead; both give the same binary behaviour.
  */
 #ifndef CASADI_SYMBOL_EXPORT
 #define CASADI_SYMBOL_EXPORT static
@@ -39,4 +39,6 @@
 #pragma GCC diagnostic pop
 #endif
 
+#define SOLVER_API static
+#include "cosim_solver.c"
 #include "fmi2_biped.c"

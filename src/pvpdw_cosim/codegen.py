@@ -18,6 +18,7 @@ MODEL_IDENTIFIER = "pvpdw_biped"
 C_PREFIX = "pvpdw_"
 MODEL_C = "pvpdw_model.c"
 VARS_H = "model_vars.h"
+SIZES_H = "model_sizes.h"
 
 # kinds, in the order the C layer's enum expects them
 KINDS = ("parameter", "setting", "state", "input", "output", "step", "diagnostic", "derivative")
@@ -47,43 +48,56 @@ def generate_model_c(out_dir: Path) -> dict[str, ca.Function]:
 
 
 def guid(out_dir: Path, table: Table) -> str:
-    """A GUID fixed by the generated model, the table and the FMI layer's source, so FMU
+    """A GUID fixed by the generated model, the table and the FMI layer's sources, so FMU
     states serialized by one build are refused by any other."""
     from importlib import resources
     h = hashlib.sha256((out_dir / MODEL_C).read_bytes())
     h.update(repr(table.variables).encode())
-    h.update((resources.files("pvpdw_cosim.fmu_build") / "fmi2_biped.c").read_bytes())
+    for name in ("fmi2_biped.c", "cosim_solver.c", "cosim_solver.h"):
+        h.update((resources.files("pvpdw_cosim.fmu_build") / name).read_bytes())
     d = h.hexdigest()
     return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
 
 
+def n_indicators(fns: dict[str, ca.Function]) -> int:
+    """Event indicators of the model (heel strike, fall): the size of its indicator function."""
+    return fns["indicators"].size1_out(0)
+
+
 def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, model_guid: str) -> None:
-    """Write model_vars.h: counts, value references, start values, ranges, names, kinds."""
+    """Write model_sizes.h (counts, work sizes: all the solver needs) and model_vars.h
+    (value references, start values, ranges, names, kinds; includes model_sizes.h)."""
     reals = [v for v in table.variables if v.type == "Real"]
     ints = [v for v in table.variables if v.type == "Integer"]
     bools = [v for v in table.variables if v.type == "Boolean"]
     reals.sort(key=lambda v: v.value_reference)
     params = table.model_parameters
-    lines = [
-        "/* Generated from model/variables.toml by pvpdw_cosim.codegen: do not edit. */",
-        "#ifndef MODEL_VARS_H", "#define MODEL_VARS_H", "#include <math.h>", "",
-        f'#define MODEL_IDENTIFIER_STR "{MODEL_IDENTIFIER}"',
-        f'#define MODEL_GUID "{model_guid}"',
+    header = "/* Generated from model/variables.toml by pvpdw_cosim.codegen: do not edit. */"
+    sizes = [
+        header, "#ifndef MODEL_SIZES_H", "#define MODEL_SIZES_H", "",
         f"#define N_REAL {len(reals)}", f"#define N_INTEGER {len(ints)}",
         f"#define N_BOOLEAN {len(bools)}",
         f"#define N_STATES {len(table.section('state'))}",
         f"#define N_INPUTS {len(table.section('input'))}",
         f"#define N_OUTPUTS {len(table.section('output'))}",
         f"#define N_PARAMS {len(params)}",
-        "#define N_INDICATORS 2",
-        "",
-        "enum { " + ", ".join(f"KIND_{k.upper()}" for k in KINDS) + " };",
+        f"#define N_INDICATORS {n_indicators(fns)}",
     ]
     # CasADi work sizes: the maximum over all functions, so one work area serves all
     for what in ("arg", "res", "iw", "w"):
         size = max(getattr(f, f"sz_{what}")() for f in fns.values())
-        lines.append(f"#define SZ_{what.upper()} {max(size, 1)}")
-    lines.append("")
+        sizes.append(f"#define SZ_{what.upper()} {max(size, 1)}")
+    sizes += ["", "#endif", ""]
+    (out_dir / SIZES_H).write_text("\n".join(sizes))
+    lines = [
+        header, "#ifndef MODEL_VARS_H", "#define MODEL_VARS_H", "#include <math.h>", "",
+        f'#include "{SIZES_H}"', "",
+        f'#define MODEL_IDENTIFIER_STR "{MODEL_IDENTIFIER}"',
+        f'#define MODEL_GUID "{model_guid}"',
+        "",
+        "enum { " + ", ".join(f"KIND_{k.upper()}" for k in KINDS) + " };",
+        "",
+    ]
     for v in reals:
         lines.append(f"#define VR_{_c_ident(v.name)} {v.value_reference}")
     for v in ints + bools:

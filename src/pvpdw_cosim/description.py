@@ -6,7 +6,8 @@ import xml.etree.ElementTree as ET
 import casadi as ca
 
 from pvpdw_cosim import __version__
-from pvpdw_cosim.codegen import MODEL_IDENTIFIER
+from pvpdw_cosim.codegen import MODEL_IDENTIFIER, n_indicators
+from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import Table, Variable
 
 # SI base-unit exponents of the units the table uses (FMI 2 BaseUnit attributes)
@@ -74,7 +75,7 @@ def model_description(table: Table, guid: str, jacobian_sparsity: ca.Function,
                        "hip mechanism, driven by pseudo virtual passive dynamic walking",
         "generationTool": f"pvpdw-cosim {__version__} (CasADi {ca.__version__})",
         "variableNamingConvention": "structured",
-        "numberOfEventIndicators": "2",
+        "numberOfEventIndicators": str(n_indicators(biped.functions())),
     })
     common = {"modelIdentifier": MODEL_IDENTIFIER, "canGetAndSetFMUstate": "true",
               "canSerializeFMUstate": "true", "providesDirectionalDerivative": "true",

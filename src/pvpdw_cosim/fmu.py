@@ -23,7 +23,7 @@ from pvpdw_cosim.model.variables import load
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 # pvpdw_biped_all.c: the one file a source-FMU importer compiles (fmi2_biped.c + model)
-LAYER_FILES = ("fmi2_biped.c", "pvpdw_biped_all.c", "CMakeLists.txt")
+LAYER_FILES = ("fmi2_biped.c", "cosim_solver.c", "cosim_solver.h", "pvpdw_biped_all.c", "CMakeLists.txt")
 
 
 class BuildError(RuntimeError):
@@ -78,7 +78,7 @@ def write_sources(dest: Path) -> str:
 def source_files(tree: Path) -> list[str]:
     """The C files another tool compiles to rebuild the FMU (listed in SourceFiles).
 
-    One unity file that includes fmi2_biped.c and the generated model: importers compile
+    One unity file that includes fmi2_biped.c, cosim_solver.c and the generated model: importers compile
     SourceFiles without our CMake settings (no defines, default visibility), and in one
     unit the CasADi functions are static, so only the fmi2* functions are exported.
     """
