@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import zipfile
 from importlib import resources
 from pathlib import Path
@@ -119,9 +120,13 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
     modelDescription.xml, so another platform can compile the FMU.
     """
     out = Path(out) if out else default_fmu_path()
-    work = Path(work_dir) if work_dir else out.parent / f".{out.stem}-build"
-    if work.exists():
-        shutil.rmtree(work)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if work_dir:
+        work = Path(work_dir)
+        if work.exists():
+            shutil.rmtree(work)
+    else:  # a folder of its own, so two processes building at once do not clash
+        work = Path(tempfile.mkdtemp(prefix=f".{out.stem}-build-", dir=out.parent))
     tree = work / "sources"
     guid = write_sources(tree)
     lib = compile_tree(tree, work / "build")
@@ -129,8 +134,7 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
     xml = description.model_description(
         table, guid, biped.functions()["jacobian"],
         source_files=source_files(tree) if with_sources else None)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".fmu.tmp")
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", xml)
         z.write(lib, f"binaries/{fmpy.platform}/{lib.name}")
@@ -139,7 +143,7 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
                 if f.is_file():
                     z.write(f, f"sources/{f.name}")
     tmp.replace(out)  # never leave a half-written FMU under the final name
-    shutil.rmtree(work, ignore_errors=True)
+    shutil.rmtree(work, ignore_errors=True)  # (kept when the build fails: the log is in it)
     return out
 
 
