@@ -20,7 +20,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Discard, fmi2Integer, fmi2Real, fmi2True,
 
 from pvpdw_cosim.fmi_logging import make_callbacks, release
 from pvpdw_cosim.fmu import ensure_fmu
-from pvpdw_cosim.model.variables import load
+from pvpdw_cosim.model.variables import load, parameter_values
 
 # per-step record: key -> FMU output it is read from
 STEP_FIELDS = {
@@ -63,27 +63,10 @@ def default_state() -> tuple[float, float, float, float]:
 
 
 def check_params(params: Mapping[str, float] | None) -> dict[str, float]:
-    """Validate parameter names and values against the table; raise ValueError naming the problem."""
-    table = load()
-    allowed = {v.name: v for v in table.model_parameters}
-    out: dict[str, float] = {}
-    for name, value in (params or {}).items():
-        if name not in allowed:
-            raise ValueError(f"unknown parameter {name!r}; parameters are: {', '.join(allowed)}")
-        var = allowed[name]
-        if var.type == "Boolean":
-            out[name] = bool(value)
-            continue
-        value = float(value)
-        problem = var.check(value)
-        if problem:
-            raise ValueError(problem)
-        out[name] = value
-    merged = {v.name: v.start for v in table.model_parameters} | out
-    if not merged["R"] < merged["a"] + merged["b"]:
-        raise ValueError(f"R = {merged['R']} must be smaller than the leg length a + b = "
-                         f"{merged['a'] + merged['b']}")
-    return out
+    """`params` checked against the table (names, ranges, R < a + b); ValueError names the
+    problem. Returns them converted (float, or bool for Boolean settings)."""
+    full = parameter_values(params)
+    return {name: full[name] for name in (params or {})}
 
 
 class Simulator:
@@ -113,6 +96,7 @@ class Simulator:
         self._step_buf = (fmi2Real * len(step_vrs))()
         self._count_vr = (fmi2ValueReference * 1)(self.vr["step_count"])
         self._count_buf = (fmi2Integer * 1)()
+        self._series_names = [n for n in SERIES if self.types[n] == "Real"]
 
     # ------------------------------------------------------------------ plumbing
     def close(self) -> None:
@@ -218,7 +202,7 @@ class Simulator:
 
         def sample() -> None:
             times.append(self.time)
-            samples.append(self.get(n for n in SERIES if self.types[n] == "Real"))
+            samples.append(self.get(self._series_names))
             counts.append(self._step_count())
 
         if series_dt:
@@ -258,8 +242,7 @@ class Simulator:
         run.state = tuple(self.get(STATES))
         if series_dt:
             arr = np.array(samples)
-            names = [n for n in SERIES if self.types[n] == "Real"]
-            run.series = {"time": np.array(times), **{n: arr[:, i] for i, n in enumerate(names)},
+            run.series = {"time": np.array(times), **{n: arr[:, i] for i, n in enumerate(self._series_names)},
                           "step_count": np.array(counts)}
         return run
 

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from pvpdw_cosim.model.variables import Variable, load
+from pvpdw_cosim.model.variables import Variable, load, parameter_values
 
 
 def parameter_names() -> list[str]:
@@ -43,13 +43,7 @@ def check(name: str, value: float) -> float:
 
 def parameter_vector(overrides: Mapping[str, float] | None = None) -> np.ndarray:
     """p with the table defaults, `overrides` applied and checked (also R < a + b)."""
-    values = {v.name: float(v.start) for v in load().model_parameters}
-    for name, value in (overrides or {}).items():
-        values[name] = check(name, value)
-    if not values["R"] < values["a"] + values["b"]:
-        raise ValueError(f"R = {values['R']} must be below the leg length a + b = "
-                         f"{values['a'] + values['b']}")
-    return np.array([values[n] for n in parameter_names()])
+    return np.array([float(v) for v in parameter_values(overrides).values()])
 
 
 def parse_assignment(text: str) -> tuple[str, float]:
