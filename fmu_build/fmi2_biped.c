@@ -128,14 +128,12 @@ static void indicators(Model *m, const double *x, double *z) {
     pvpdw_indicators(m->arg, m->res, m->iw, m->w, 0);
 }
 
-static double *state_ptr(Model *m, int i) { return &m->r[STATE_VR[i]]; }
-
 static void get_x(const Model *m, double *x) {
     for (int i = 0; i < NX; i++) x[i] = m->r[STATE_VR[i]];
 }
 
 static void set_x(Model *m, const double *x) {
-    for (int i = 0; i < NX; i++) *state_ptr(m, i) = x[i];
+    for (int i = 0; i < NX; i++) m->r[STATE_VR[i]] = x[i];
     m->outputs_dirty = 1;
 }
 
@@ -153,10 +151,14 @@ static void update_outputs(Model *m) {
     m->outputs_dirty = 0;
 }
 
-/* Is x (at the guard) a heel strike rather than the mid-stance scuffing crossing? */
-static int is_heel_strike(const double *x) {
-    double sum = x[0] + x[1], thH = x[0] - x[1];
-    return thH > 0 && x[2] + x[3] > 0 && sum <= thH;
+/* Is x (at the guard) a heel strike rather than the mid-stance scuffing crossing? The model
+ * decides (biped.is_heel_strike). */
+static int is_heel_strike(Model *m, const double *x) {
+    double yes;
+    m->arg[0] = x;
+    m->res[0] = &yes;
+    pvpdw_strike(m->arg, m->res, m->iw, m->w, 0);
+    return yes != 0;
 }
 
 /* Apply the heel strike to x (pre-impact, at time t): update the per-step outputs and the
@@ -272,8 +274,7 @@ static void guards_cb(void *ctx, const double *x, double *g) {
 }
 
 static int accept_cb(void *ctx, int which, const double *x) {
-    (void)ctx;
-    return which != 0 || is_heel_strike(x); /* step over the scuffing crossing */
+    return which != 0 || is_heel_strike((Model *)ctx, x); /* step over the scuffing crossing */
 }
 
 /* |input power| has a kink where theta_H' changes sign (swing-leg retraction) */
@@ -770,7 +771,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
         return fmi2OK;
     }
     /* the importer located a sign change of the heel-strike indicator */
-    if (m->time > m->t_step_start && z[0] >= -1e-6 && is_heel_strike(x)) {
+    if (m->time > m->t_step_start && z[0] >= -1e-6 && is_heel_strike(m, x)) {
         if (heel_strike(m, m->time, x, reason, sizeof reason)) {
             logmsg(m, fmi2Warning, LOG_WARNING, "%s", reason);
             m->terminate_requested = 1;

@@ -207,6 +207,17 @@ def heel_strike_indicator(q: SX) -> SX:
     return ca.fmin(q[0] + q[1], q[0] - q[1])
 
 
+def is_heel_strike(x: SX) -> SX:
+    """1 where a zero of the heel-strike indicator is a heel strike, 0 where it is not.
+
+    A strike needs theta_H > 0 (swing leg ahead), theta1' + theta2' > 0 (the swing foot
+    moving toward the ground) and the theta1 + theta2 branch of the indicator; a zero of the
+    theta_H branch is the late-swing scuffing crossing at mid-stance.
+    """
+    total, theta_h = x[0] + x[1], x[0] - x[1]
+    return ca.logic_and(ca.logic_and(theta_h > 0, x[2] + x[3] > 0), total <= theta_h)
+
+
 def fall_indicator(q: SX, P: Params) -> SX:
     """Positive while walking; crosses zero when the hip drops below y_hip_min or a leg
     passes the horizontal."""
@@ -316,6 +327,7 @@ def functions(prefix: str = "") -> dict[str, ca.Function]:
         "indicators": ca.Function(prefix + "indicators", [x, p],
                                   [ca.vertcat(heel_strike_indicator(q), fall_indicator(q, P))],
                                   ["x", "p"], ["z"]),
+        "strike": ca.Function(prefix + "strike", [x], [is_heel_strike(x)], ["x"], ["is_strike"]),
         "impact": ca.Function(prefix + "impact", [x, p],
                               [imp["x_plus"], imp["impulse"], imp["liftoff_speed"],
                                imp["E_loss"], imp["dx_foot"]],

@@ -53,9 +53,9 @@ def _events(p: np.ndarray):
 
 
 def is_heel_strike(x: np.ndarray) -> bool:
-    """A guard crossing is a heel strike, not the mid-stance scuffing crossing (as the FMU)."""
-    total, theta_h = x[0] + x[1], x[0] - x[1]
-    return bool(theta_h > 0 and x[2] + x[3] > 0 and total <= theta_h)
+    """A guard crossing is a heel strike, not the mid-stance scuffing crossing (the model's
+    test, biped.is_heel_strike, as in the FMU)."""
+    return bool(float(model.functions()["strike"](model.full_state(np.asarray(x, float)[:model.N_MECH]))))
 
 
 def simulate_step(x_plus: np.ndarray, p: np.ndarray, rtol: float = 1e-12, atol: float = 1e-12,
