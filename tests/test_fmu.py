@@ -276,8 +276,8 @@ def test_a_fall_ends_the_run_with_discard_and_a_reason(fmu_path, tmp_path_factor
     fmu.freeInstance()
 
 
-def test_start_state_and_parameters_reach_the_model(sim):
-    """Settable start values: a different post-impact state and l_T give a different gait."""
+def test_parameters_reach_the_model(sim):
+    """A parameter set before initialization changes the gait (start states: tests above)."""
     base = sim.run_steps(2)
     other = sim.run_steps(2, params={"l_T": 0.28})
     assert not base.fell and not other.fell
@@ -285,12 +285,16 @@ def test_start_state_and_parameters_reach_the_model(sim):
 
 
 def test_external_torque_drives_the_robot_with_the_law_off(sim, reference):
-    """pvpdw_on = false with u1_ext equal to the law's mean torque still restores energy."""
+    """pvpdw_on = false with a constant u1_ext: the input work per step is exactly
+    u (theta_H(end) - theta_H(start)) / 2 = u (alpha + alpha_prev) (Eq. 12 with constant u1)."""
     M, g, phi = 20.0, 9.81, 0.01
     u = M * g * np.tan(phi) * 1.0
     run = sim.run_steps(3, state=reference["state_plus"], params={"pvpdw_on": False}, u_ext=(u, 0.0))
     assert len(run.steps) == 3 and not run.fell
+    for s in run.steps:
+        assert s["dE"] == pytest.approx(u * (s["alpha"] + s["alpha_prev"]), rel=1e-8)
     off = sim.run(t_end=3, state=reference["state_plus"], params={"pvpdw_on": False, "phi": 0.0})
+    assert len(off.steps) >= 1
     assert all(abs(s["dE"]) < 1e-12 for s in off.steps)   # nothing drives it: no input work
 
 

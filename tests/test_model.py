@@ -84,8 +84,9 @@ def test_energy_conserved_without_control_and_balanced_with_it(table, p_default,
                 assert abs(xs[4, k]) < 1e-15
 
 
-def _angular_momentum(table, p_default):
-    """L about a point, for floating-base positions and velocities (independent of impact())."""
+def _momenta(table, p_default):
+    """Angular momentum L about a point and linear momentum P, for floating-base positions
+    and velocities (written here, independent of impact())."""
     qe = ca.SX.sym("qe", 4)
     dqe = ca.SX.sym("dqe", 4)
     pc = ca.SX.sym("pc", 2)
@@ -95,13 +96,14 @@ def _angular_momentum(table, p_default):
     e = lambda a: ca.vertcat(ca.sin(a), ca.cos(a))  # noqa: E731
     bodies = [(hip - P.b * e(th1), P.m, th1, P.I), (hip - P.b * e(th2), P.m, th2, P.I),
               (hip + P.l_T * e(th3), P.m_T, th3, P.I_T)]
-    L = 0
+    L, Pl = 0, 0
     for r, m, ang, inertia in bodies:
         v = ca.jtimes(r, qe, dqe)
         d = r - pc
         # angles grow clockwise, so a body spinning at ang' has angular velocity -ang'
         L += m * (d[0] * v[1] - d[1] * v[0]) - inertia * ca.jtimes(ang, qe, dqe)
-    return ca.Function("L", [qe, dqe, pc, p], [L])
+        Pl += m * v
+    return ca.Function("L", [qe, dqe, pc, p], [L, Pl])
 
 
 @pytest.mark.parametrize("l_T,R", [(0.3, 0.3), (-0.2, 0.5), (0.6, 0.1)])
@@ -111,7 +113,7 @@ def test_impact_conserves_momentum_and_satisfies_rolling(table, p_default, l_T, 
     pts = biped.points(x[0:2], P)
     f = ca.Function("imp", [x, p], [imp["dqe_minus"], imp["dqe_plus"], imp["x_plus"],
                                     pts["hip"], pts["c2"], imp["impulse"]])
-    Lf = _angular_momentum(table, p_default)
+    Lf = _momenta(table, p_default)
     pv = _p_with(table, p_default, l_T=l_T, R=R)
     lR = 1.0 - R
     for _ in range(10):
@@ -120,17 +122,16 @@ def test_impact_conserves_momentum_and_satisfies_rolling(table, p_default, l_T, 
         dm, dp, xp, hip, c2, lam = (np.array(v).ravel() for v in f(xv, pv))
         qe = np.r_[hip, a, -a]
         contact = np.array([c2[0], 0.0])      # the new foot's lowest point touches the ground
-        L_minus = float(Lf(qe, dm, contact, pv))
-        L_plus = float(Lf(qe, dp, contact, pv))
-        assert abs(L_plus - L_minus) < 1e-10 * max(1, abs(L_minus))
+        L_minus, P_minus = (np.array(v).ravel() for v in Lf(qe, dm, contact, pv))
+        L_plus, P_plus = (np.array(v).ravel() for v in Lf(qe, dp, contact, pv))
+        assert abs(L_plus[0] - L_minus[0]) < 1e-10 * max(1, abs(L_minus[0]))
         # after relabelling, the rolling stance kinematics give the same hip velocity
         th1n, dth1n = xp[0], xp[2]
         assert xp[0] == pytest.approx(-a) and xp[1] == pytest.approx(a)
         assert dp[0] == pytest.approx((R + lR * np.cos(th1n)) * dth1n, abs=1e-12)
         assert dp[1] == pytest.approx(-lR * np.sin(th1n) * dth1n, abs=1e-12)
-        # impulse-momentum: total linear momentum changes by the ground impulse
-        M = float(pv[0] * 2 + pv[1])
-        assert np.isfinite(lam).all() and M > 0
+        # impulse-momentum: the linear momentum changes by the ground impulse on the new foot
+        assert np.allclose(P_plus - P_minus, lam, atol=1e-10 * max(1, np.abs(lam).max()))
 
 
 def test_reference_gait_from_model_alone(table, p_default, fns, reference):
