@@ -23,7 +23,7 @@ from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-# pvpdw_biped_all.c: the one file a source-FMU importer compiles (fmi2_biped.c + model)
+# pvpdw_biped_all.c: the one file a source-FMU importer compiles (FMI layer + solver + model)
 LAYER_FILES = ("fmi2_biped.c", "cosim_solver.c", "cosim_solver.h", "pvpdw_biped_all.c", "CMakeLists.txt")
 
 

@@ -23,19 +23,12 @@ def _fail(message: str) -> SystemExit:
 
 
 def _overrides(items: list[str]) -> dict[str, float]:
-    """NAME=VALUE items, checked against the variable table."""
-    out = {}
-    for item in items:
-        try:
-            name, value = parameters.parse_assignment(item)
-        except ValueError as err:
-            raise _fail(str(err)) from None
-        out[name] = value
+    """NAME=VALUE items, checked against the variable table (the CLI's one parser)."""
+    from pvpdw_cosim.cli import UserError, parse_params
     try:
-        parameters.parameter_vector(out)
-    except ValueError as err:
+        return parse_params(items)
+    except UserError as err:
         raise _fail(str(err)) from None
-    return out
 
 
 def _number(text: str, what: str) -> float:

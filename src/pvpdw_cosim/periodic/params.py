@@ -44,16 +44,3 @@ def check(name: str, value: float) -> float:
 def parameter_vector(overrides: Mapping[str, float] | None = None) -> np.ndarray:
     """p with the table defaults, `overrides` applied and checked (also R < a + b)."""
     return np.array([float(v) for v in parameter_values(overrides).values()])
-
-
-def parse_assignment(text: str) -> tuple[str, float]:
-    """'NAME=VALUE' -> (name, value), checked against the table."""
-    name, sep, value = text.partition("=")
-    if not sep:
-        raise ValueError(f"expected NAME=VALUE, got {text!r}")
-    name = name.strip()
-    try:
-        number = float(value)
-    except ValueError:
-        raise ValueError(f"{name}: {value!r} is not a number") from None
-    return name, check(name, number)
