@@ -23,7 +23,7 @@ def reference():
 
 @pytest.fixture(scope="session")
 def fmu_path():
-    from pvpdw_cosim.fmu import ensure_fmu
+    from pvpdw_cosim.fmu.build import ensure_fmu
     return ensure_fmu()
 
 

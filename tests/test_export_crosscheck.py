@@ -65,7 +65,7 @@ def test_fmpy_resimulation_reproduces_the_csv(reference):
 
 def test_libcosim_resimulation_reproduces_the_csv(reference):
     pytest.importorskip("libcosimpy", reason="libcosimpy (pip install libcosimpy) is not installed")
-    from pvpdw_cosim.export.importers import libcosim_series
+    from pvpdw_cosim.conformance.importers import libcosim_series
     csv, opt = crosscheck.reference_paths(reference)
     ref = crosscheck.read_reference(csv)
     opts = crosscheck.read_opt(opt)

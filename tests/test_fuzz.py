@@ -12,14 +12,14 @@ import sys
 import pytest
 from fmpy.validation import validate_fmu
 
-from pvpdw_cosim.export.fuzz import DEFAULT_SEED, SEED_ENV
+from pvpdw_cosim.conformance.fuzz import DEFAULT_SEED, SEED_ENV
 
 N_CALLS = 20000
 SEEDS = [DEFAULT_SEED] + ([int(os.environ[SEED_ENV])] if os.environ.get(SEED_ENV) else [])
 
 
 def run_fuzzer(fmu_path, seed, calls=N_CALLS, library=None, env=None) -> dict:
-    cmd = [sys.executable, "-m", "pvpdw_cosim.export.fuzz", "--fmu", str(fmu_path), "--seed", str(seed),
+    cmd = [sys.executable, "-m", "pvpdw_cosim.conformance.fuzz", "--fmu", str(fmu_path), "--seed", str(seed),
            "--calls", str(calls)]
     if library:
         cmd += ["--library", str(library)]
@@ -62,7 +62,7 @@ def test_fuzz_under_address_sanitizer(fmu_path):
     """The same calls against a build with AddressSanitizer + UBSan: no hidden invalid access."""
     if not sys.platform.startswith("linux"):
         pytest.skip("LD_PRELOAD of the sanitizer runtimes is Linux-only")
-    from pvpdw_cosim.export.memcheck import sanitizer_runtime
+    from pvpdw_cosim.conformance.memcheck import sanitizer_runtime
     rt = [sanitizer_runtime(lib) for lib in ("libasan.so", "libubsan.so")]
     if not all(rt):
         pytest.skip("the compiler's sanitizer runtimes (libasan, libubsan) are not installed")
@@ -75,7 +75,7 @@ def test_fuzz_under_address_sanitizer(fmu_path):
 
 def _self_test(fmu_path) -> dict:
     # in a subprocess: the fuzzer registers its logger with fmpy's process-global logger proxy
-    r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.export.fuzz", "--fmu", str(fmu_path), "--self-test"],
+    r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.conformance.fuzz", "--fmu", str(fmu_path), "--self-test"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     return json.loads(r.stdout)

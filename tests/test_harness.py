@@ -16,9 +16,9 @@ import time
 import numpy as np
 import pytest
 
-from pvpdw_cosim.harness.gait import (detect_period, find_gait, full_params, settle,
+from pvpdw_cosim.steady.gait import (detect_period, find_gait, full_params, settle,
                                       total_mass)
-from pvpdw_cosim.harness.sweep import (SweepSpec, fall_value, paths,
+from pvpdw_cosim.steady.sweep import (SweepSpec, fall_value, paths,
                                        read_records, rows, run_sweep, run_sweeps)
 
 # the installed console script (as a user runs it), next to this interpreter
@@ -213,7 +213,7 @@ def test_gait_command_json():
 
 
 def test_figures_command_writes_pngs_with_checked_data(tmp_path):
-    from pvpdw_cosim.harness.figures import read_csv
+    from pvpdw_cosim.plots.paper import read_csv
     out = tmp_path / "figs"
     r = subprocess.run(PVPDW + ["figures", "--out", str(out), "--step", "0.05", "--fine-step",
                                 "0.02", "--transient", "150", "--record", "16", "--quiet",

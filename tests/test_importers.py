@@ -29,7 +29,7 @@ def fmpy_steps(sim):
 @pytest.fixture(scope="module")
 def libcosim():
     pytest.importorskip("libcosimpy", reason="libcosimpy (pip install libcosimpy) is not installed")
-    from pvpdw_cosim.export import importers
+    from pvpdw_cosim.conformance import importers
     return importers
 
 
@@ -67,7 +67,7 @@ def casadi_import(fmu_path):
     ca = pytest.importorskip("casadi", reason="casadi is not installed")
     if not hasattr(ca, "DaeBuilder"):
         pytest.skip("this casadi has no DaeBuilder")
-    from pvpdw_cosim.export.importers import CasadiImport
+    from pvpdw_cosim.conformance.importers import CasadiImport
     imp = CasadiImport(fmu_path)
     yield imp
     imp.close()
@@ -109,7 +109,7 @@ def test_casadi_rhs_and_jacobian_agree_with_the_model(casadi_import, table):
 
 def test_casadi_import_with_other_parameters(fmu_path, table, casadi_import):
     """Fixed parameters are CasADi constants: set before the functions are created."""
-    from pvpdw_cosim.export.importers import CasadiImport
+    from pvpdw_cosim.conformance.importers import CasadiImport
     over = {"phi": 0.02, "l_T": -0.1, "R": 0.4}
     fns = biped.functions()
     p = _p(table, **over)
@@ -140,7 +140,7 @@ def test_casadi_outputs_and_event_indicators(casadi_import, table):
 
 def test_casadi_heel_strike_times_match_fmpy(fmu_path, sim):
     pytest.importorskip("casadi")
-    from pvpdw_cosim.export.importers import casadi_walk
+    from pvpdw_cosim.conformance.importers import casadi_walk
     records = casadi_walk(fmu_path, N_STEPS, tol=1e-12)
     assert len(records) == N_STEPS
     ref = sim.run_steps(N_STEPS, tol=1e-12)

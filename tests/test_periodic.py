@@ -13,7 +13,8 @@ import sys
 import numpy as np
 import pytest
 
-from pvpdw_cosim.periodic import commands, continuation, gait, model, simulation, stability
+from pvpdw_cosim.cli import periodic as commands
+from pvpdw_cosim.periodic import continuation, gait, model_functions as model, scipy_map as simulation, stability
 from pvpdw_cosim.periodic.collocation import Scheme
 from pvpdw_cosim.periodic.params import parameter_vector
 
@@ -233,7 +234,7 @@ def test_continue_command_writes_files(tmp_path, capsys):
     ["continue", "--param", "l_T", "--from", "0.1"],
 ])
 def test_bad_input_exits_with_one_line(argv):
-    r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.periodic", *argv],
+    r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.cli", *argv],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode != 0
     lines = r.stderr.strip().splitlines()

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pvpdw_cosim.periodic import gait, model, stability
+from pvpdw_cosim.periodic import gait, model_functions as model, stability
 
 
 @pytest.fixture(scope="module")

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pvpdw_cosim.harness.sweep import SweepSpec, paths, run_sweep
-from pvpdw_cosim.periodic.diagram import read_sweep
+from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweep
+from pvpdw_cosim.plots.bifurcation import read_sweep
 from pvpdw_cosim.periodic.gait import find_gait
 
 

@@ -19,7 +19,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Discard, fmi2Integer, fmi2Real, fmi2True,
                        fmi2ValueReference, fmi2Warning)
 
 from pvpdw_cosim.fmi_logging import make_callbacks, release
-from pvpdw_cosim.fmu import ensure_fmu
+from pvpdw_cosim.fmu.build import ensure_fmu
 from pvpdw_cosim.model.variables import load, parameter_values
 
 # per-step record: key -> FMU output it is read from

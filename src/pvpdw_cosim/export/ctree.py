@@ -16,7 +16,7 @@ import subprocess
 from importlib import resources
 from pathlib import Path
 
-from pvpdw_cosim import codegen, description, fmu
+from pvpdw_cosim.fmu import build as fmu, codegen, description
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 

@@ -21,9 +21,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from . import model
+from . import model_functions as mf
 
-NX = model.N_MECH + 1   # collocated states: mechanical state + work
+NX = mf.N_MECH + 1   # collocated states: mechanical state + work
 NY = 3                  # section coordinates
 
 
@@ -91,7 +91,7 @@ class StepLayout:
 
     def start_state(self, y0: np.ndarray) -> np.ndarray:
         """Collocated start state (mechanical state on the section, work = 0)."""
-        return np.append(model.section_embedding() @ y0, 0.0)
+        return np.append(mf.section_embedding() @ y0, 0.0)
 
     def nodes(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Times (N (d+1) + 1) and states (NX x same) of all nodes, start and end included."""
@@ -125,24 +125,24 @@ def step_function(scheme: Scheme) -> ca.Function:
     lay = StepLayout(scheme)
     C, D = scheme.matrices
     w = ca.MX.sym("w", lay.size)
-    p = ca.MX.sym("p", model.functions()["ode"].size1_in(2))
+    p = ca.MX.sym("p", mf.functions()["ode"].size1_in(2))
     y0, T = w[lay.y0], w[lay.T]
     Xc = ca.reshape(w[lay.Xc], NX, N * d)
     Xb = ca.reshape(w[lay.Xb], NX, N)
-    x0 = ca.vertcat(ca.DM(model.section_embedding()) @ y0, 0)
+    x0 = ca.vertcat(ca.DM(mf.section_embedding()) @ y0, 0)
     starts = ca.horzcat(x0, Xb[:, :N - 1])
-    ode = model.functions()["ode"].map(N * d)
-    full = ca.vertcat(Xc, ca.MX.zeros(model.N_STATE - NX, N * d))
-    F = ode(full, ca.DM.zeros(model.N_INPUT, N * d), ca.repmat(p, 1, N * d))[:NX, :]
+    ode = mf.functions()["ode"].map(N * d)
+    full = ca.vertcat(Xc, ca.MX.zeros(mf.N_STATE - NX, N * d))
+    F = ode(full, ca.DM.zeros(mf.N_INPUT, N * d), ca.repmat(p, 1, N * d))[:NX, :]
     eye = np.eye(N)
     colloc = (starts @ ca.sparsify(ca.DM(np.kron(eye, C[0:1, :])))
               + Xc @ ca.sparsify(ca.DM(np.kron(eye, C[1:, :]))) - (T / N) * F)
     cont = Xb - starts * D[0] - Xc @ ca.sparsify(ca.DM(np.kron(eye, D[1:, None])))
     x_end = Xb[:, N - 1]
     guard = x_end[0] + x_end[1]
-    x6 = ca.vertcat(x_end[:model.N_MECH], ca.MX.zeros(model.N_STATE - model.N_MECH))
-    x_plus = model.functions()["impact"](x6, p)[0]
-    y_next = x_plus[model.SECTION]
+    x6 = ca.vertcat(x_end[:mf.N_MECH], ca.MX.zeros(mf.N_STATE - mf.N_MECH))
+    x_plus = mf.functions()["impact"](x6, p)[0]
+    y_next = x_plus[mf.SECTION]
     r = ca.vertcat(ca.vec(colloc), ca.vec(cont), guard)
     return ca.Function("pvpdw_colloc_step", [w, p], [r, y_next], ["w", "p"], ["r", "y_next"])
 

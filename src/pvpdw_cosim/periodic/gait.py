@@ -11,7 +11,7 @@ from scipy.optimize import brentq
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 
-from . import model, simulation, stability
+from . import model_functions as mf, scipy_map, stability
 from .collocation import PeriodicBVP, Scheme, StepLayout, StepModel
 from .params import parameter_vector
 
@@ -59,7 +59,7 @@ def abs_work(layout: StepLayout, w: np.ndarray, p: np.ndarray, gauss: int = 8) -
 
     def pw(pairs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
         """Joint powers on element polynomials Xe at points given by basis values L, at once."""
-        return np.asarray(powers(model.full_state(np.hstack([Xe @ L for Xe, L in pairs])), p))
+        return np.asarray(powers(mf.full_state(np.hstack([Xe @ L for Xe, L in pairs])), p))
 
     probe = np.linspace(0.0, 1.0, 2 * d + 2)
     vals = pw([(Xe, sch.basis(probe)) for Xe in nodes]).reshape(2, N, len(probe))
@@ -104,26 +104,26 @@ class PeriodicGait:
     @cached_property
     def steps(self) -> list[dict]:
         """Per-step records (keys as the simulator's: T alpha_prev alpha dX v dE SR ...)."""
-        lay, ind = self.step.layout, model.functions()["indicators"]
+        lay, ind = self.step.layout, mf.functions()["indicators"]
         recs = []
         for j in range(self.k):
             w = self.step_w(j)
             u = lay.unpack(w)
             x_end = u["Xb"][:, -1]
             Wabs = abs_work(lay, w, self.p)
-            imp = model.impact(x_end, self.p)
+            imp = mf.impact(x_end, self.p)
             alpha_prev, alpha = -float(u["y0"][0]), float(x_end[0])
             _, X = lay.nodes(w)
-            z = np.asarray(ind(model.full_state(X), self.p))
+            z = np.asarray(ind(mf.full_state(X), self.p))
             recs.append({
                 "alpha_prev": alpha_prev, "alpha": alpha, "T": u["T"],
-                **model.descriptors(alpha_prev, alpha, u["T"], x_end[4], Wabs, self.p),
+                **mf.descriptors(alpha_prev, alpha, u["T"], x_end[4], Wabs, self.p),
                 "abs_work": Wabs, "impulse_x": imp["impulse_x"], "impulse_y": imp["impulse_y"],
                 "liftoff_speed": imp["liftoff_speed"], "E_loss": imp["E_loss"],
                 "strike_rate": float(x_end[2] + x_end[3]), "theta_H": float(x_end[0] - x_end[1]),
                 "early_strike": _early_strike(X),
                 "fall": bool(np.any(z[1] <= 0)),
-                "state_minus": tuple(float(v) for v in x_end[:model.N_MECH]),
+                "state_minus": tuple(float(v) for v in x_end[:mf.N_MECH]),
                 "state_plus": tuple(float(v) for v in imp["x_plus"]),
             })
         return recs
@@ -131,7 +131,7 @@ class PeriodicGait:
     @property
     def state_plus(self) -> np.ndarray:
         """Mechanical state just after the impact that starts step 0."""
-        return model.section_embedding() @ self.step.layout.unpack(self.step_w(0))["y0"]
+        return mf.section_embedding() @ self.step.layout.unpack(self.step_w(0))["y0"]
 
     @property
     def alphas(self) -> list[float]:
@@ -150,7 +150,7 @@ class PeriodicGait:
     def cycle_SR(self) -> float:
         """Total absolute work over (M g total travel)."""
         return float(sum(s["abs_work"] for s in self.steps)
-                     / (model.total_mass_g(self.p) * sum(s["dX"] for s in self.steps)))
+                     / (mf.total_mass_g(self.p) * sum(s["dX"] for s in self.steps)))
 
     @cached_property
     def sensitivities(self) -> list[stability.StepSensitivity]:
@@ -202,7 +202,7 @@ class PeriodicGait:
 # ---------------------------------------------------------------------------- guesses
 def default_start() -> np.ndarray:
     """The table's start state (a post-impact state from which Table I walks)."""
-    return np.array([load()[n].start for n in load().names("state")[:model.N_MECH]], float)
+    return np.array([load()[n].start for n in load().names("state")[:mf.N_MECH]], float)
 
 
 def simulation_guess(k: int, p: np.ndarray, layout: StepLayout, x_start: np.ndarray | None = None,
@@ -214,12 +214,12 @@ def simulation_guess(k: int, p: np.ndarray, layout: StepLayout, x_start: np.ndar
     """
     n_steps = n_steps or 4 * k + 8
     x = default_start() if x_start is None else np.asarray(x_start, float)
-    run = simulation.simulate(x, p, n_steps, rtol=rtol, atol=rtol)
+    run = scipy_map.simulate(x, p, n_steps, rtol=rtol, atol=rtol)
     steps = run.steps
     if len(steps) < k + 1:
         raise GaitNotFound(f"simulation for the initial guess ended after {len(steps)} step(s): "
                            f"{run.reason}")
-    ys = [model.section_coordinates(x)] + [model.section_coordinates(np.array(s.record["state_plus"]))
+    ys = [mf.section_coordinates(x)] + [mf.section_coordinates(np.array(s.record["state_plus"]))
                                           for s in steps]
 
     def score(i: int) -> float:
@@ -281,7 +281,7 @@ def find_gait(k: int = 1, params: Mapping[str, float] | None = None, *, p: np.nd
     if minimal_period(gait) == k:
         return gait
     dy = stability.critical_directions(gait.sensitivities, float(gait.multipliers[0].real))[0]
-    x1 = gait.state_plus + 1e-3 * (model.section_embedding() @ dy)
+    x1 = gait.state_plus + 1e-3 * (mf.section_embedding() @ dy)
     gait = solve_gait(k, p, simulation_guess(k, p, layout, x1, n_steps=8 * k + 24), scheme, codegen)
     if minimal_period(gait) < k:
         raise GaitNotFound(f"only a {minimal_period(gait)}-period gait found; a {k}-period one "

@@ -30,7 +30,7 @@ def point_rows(analysis: Analysis) -> list[dict]:
 
 def write(analysis: Analysis, out_dir: Path, sweep: Path | None = None) -> dict[str, Path]:
     """Write points.csv, bifurcations.csv, continuation.json and bifurcation.png to out_dir."""
-    from .diagram import bifurcation_diagram
+    from pvpdw_cosim.plots.bifurcation import bifurcation_diagram
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

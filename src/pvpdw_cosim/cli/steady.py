@@ -6,7 +6,7 @@ import itertools
 import json
 
 from pvpdw_cosim.cli import UserError, parse_params
-from pvpdw_cosim.harness.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL
+from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL
 
 FIGURES = ("fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "anim")
 
@@ -91,7 +91,7 @@ def _add_sim_options(p: argparse.ArgumentParser) -> None:
 
 # ---------------------------------------------------------------------------- gait
 def cmd_gait(args: argparse.Namespace) -> int:
-    from pvpdw_cosim.harness.gait import find_gait, table_params
+    from pvpdw_cosim.steady.gait import find_gait, table_params
     from pvpdw_cosim.simulate import Simulator
     params = parse_params(args.param)
     if args.record < 2:
@@ -129,7 +129,7 @@ def cmd_gait(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- sweep
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from pvpdw_cosim.harness.sweep import SweepSpec, doubling_bracket, fall_value, paths, \
+    from pvpdw_cosim.steady.sweep import SweepSpec, doubling_bracket, fall_value, paths, \
         run_sweeps, summary
     combos = parse_sets(args.set) or [{}]
     specs = [SweepSpec(args.param, args.start, args.stop, args.step, fixed,
@@ -151,7 +151,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- figures
 def cmd_figures(args: argparse.Namespace) -> int:
-    from pvpdw_cosim.harness.figures import FigureOptions, make_figures
+    from pvpdw_cosim.plots.paper import FigureOptions, make_figures
     only = FIGURES if not args.only else tuple(args.only.split(","))
     bad = [f for f in only if f not in FIGURES]
     if bad:
@@ -170,7 +170,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- animate
 def cmd_animate(args: argparse.Namespace) -> int:
-    from pvpdw_cosim.harness.animate import animate_gait
+    from pvpdw_cosim.plots.animate import animate_gait
     from pvpdw_cosim.simulate import Simulator
     params = parse_params(args.param)
     with Simulator() as sim:

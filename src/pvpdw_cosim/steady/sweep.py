@@ -33,7 +33,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
-from pvpdw_cosim.harness.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
+from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
                                       Gait, find_gait, full_params, settle)
 from pvpdw_cosim.progress import Progress
 from pvpdw_cosim.model.variables import load
@@ -401,7 +401,7 @@ def run_sweeps(specs: Sequence[SweepSpec], out_dir: str | Path, resume: bool = F
     All metadata are written (or checked, with `resume`) before any work starts, so a bad
     request fails at once. Progress goes to stderr.
     """
-    from pvpdw_cosim.fmu import ensure_fmu
+    from pvpdw_cosim.fmu.build import ensure_fmu
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise ValueError("the same sweep is requested twice")

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .continuation import Analysis, Branch  # noqa: E402
+from pvpdw_cosim.periodic.continuation import Analysis, Branch  # noqa: E402
 
 MARKERS = {"PD": ("o", "red"), "fold": ("s", "black"), "NS": ("D", "magenta"),
            "invalid": ("x", "black")}
@@ -21,7 +21,7 @@ def read_sweep(path: Path) -> tuple[np.ndarray, np.ndarray]:
     (`pvpdw sweep`: NAME.jsonl or NAME.meta.json) or a CSV with columns param, alpha."""
     path = Path(path)
     if path.name.endswith((".jsonl", ".meta.json")):
-        from pvpdw_cosim.harness.sweep import read_records
+        from pvpdw_cosim.steady.sweep import read_records
         data = path.with_name(path.name.removesuffix(".meta.json") + ".jsonl") \
             if path.name.endswith(".meta.json") else path
         pairs = [(r["value"], a) for r in read_records(data) if not r["fell"]

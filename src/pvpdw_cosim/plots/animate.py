@@ -11,13 +11,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.animation import PillowWriter  # noqa: E402
 
-from pvpdw_cosim.harness import stick  # noqa: E402
+from pvpdw_cosim.plots import stick  # noqa: E402
 
 
 def animate_gait(sim, params: Mapping[str, float] | None, path: str | Path, n_steps: int = 4,
                  fps: float = 20, opts=None, window: float = 2.0, dpi: int = 72) -> Path:
     """Find the steady gait for `params`, walk `n_steps` of it and write a GIF in real time."""
-    from pvpdw_cosim.harness.figures import FigureOptions, steady
+    from pvpdw_cosim.plots.paper import FigureOptions, steady
     if n_steps < 1:
         raise ValueError(f"need at least one step, got {n_steps}")
     opts = opts or FigureOptions()
@@ -74,7 +74,7 @@ def animate_gait(sim, params: Mapping[str, float] | None, path: str | Path, n_st
 
 
 def _label(p: Mapping[str, float]) -> str:
-    from pvpdw_cosim.harness.gait import table_params
+    from pvpdw_cosim.steady.gait import table_params
     base = table_params()
     diff = [f"{k} = {v:g}" for k, v in p.items() if v != base.get(k)]
     return ", ".join(diff) if diff else "Table I"

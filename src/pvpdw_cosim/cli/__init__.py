@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 
 # modules that add subcommands, in the order they appear in --help
-COMMAND_MODULES = ("pvpdw_cosim.cli", "pvpdw_cosim.harness.commands",
-                   "pvpdw_cosim.periodic.commands", "pvpdw_cosim.export.commands",
+COMMAND_MODULES = ("pvpdw_cosim.cli", "pvpdw_cosim.cli.steady",
+                   "pvpdw_cosim.cli.periodic", "pvpdw_cosim.cli.export",
                    "pvpdw_cosim.bench")
 
 
@@ -41,7 +41,7 @@ def parse_params(items: list[str] | None) -> dict[str, float]:
 
 # ---------------------------------------------------------------------------- core commands
 def cmd_build_fmu(args: argparse.Namespace) -> int:
-    from pvpdw_cosim.fmu import build_fmu
+    from pvpdw_cosim.fmu.build import build_fmu
     out = Path(args.out) if args.out else Path.cwd() / "pvpdw_biped.fmu"
     path = build_fmu(out, with_sources=args.with_sources)
     print(path)
@@ -54,8 +54,8 @@ def cmd_build_fmu(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """Build the FMU if needed, simulate the Table I gait, print the steps, plot."""
-    from pvpdw_cosim.fmu import default_fmu_path, ensure_fmu
-    from pvpdw_cosim.plots import plot_run
+    from pvpdw_cosim.fmu.build import default_fmu_path, ensure_fmu
+    from pvpdw_cosim.plots.run import plot_run
     from pvpdw_cosim.simulate import Simulator
 
     if not default_fmu_path().exists():
@@ -128,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from pvpdw_cosim.fmu import BuildError
+    from pvpdw_cosim.fmu.build import BuildError
     try:
         return int(args.func(args) or 0)
     except (UserError, ValueError, BuildError, OSError) as e:

@@ -27,10 +27,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pvpdw_cosim.harness import stick  # noqa: E402
-from pvpdw_cosim.harness.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL,  # noqa: E402
+from pvpdw_cosim.plots import stick  # noqa: E402
+from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL,  # noqa: E402
                                       SIM_TOL, Gait, find_gait)
-from pvpdw_cosim.harness.sweep import (SweepSpec, doubling_bracket, fall_value,  # noqa: E402
+from pvpdw_cosim.steady.sweep import (SweepSpec, doubling_bracket, fall_value,  # noqa: E402
                                        find_sweeps, first_doubling, load_sweep, paths, rows,
                                        run_sweeps)
 
@@ -465,7 +465,7 @@ def make_figures(out: str | Path, which: Sequence[str] = ("fig4", "fig5", "fig6"
         with Simulator() as sim:
             for name in needs_sim:
                 if name == "anim":
-                    from pvpdw_cosim.harness.animate import animate_gait
+                    from pvpdw_cosim.plots.animate import animate_gait
                     # one 2-step cycle of the Table I gait, small enough to commit (~200 kB)
                     written.append(animate_gait(sim, None, out / "walk.gif", n_steps=2, fps=12,
                                                 opts=opts, dpi=60))

@@ -6,7 +6,7 @@ import xml.etree.ElementTree as ET
 import casadi as ca
 
 from pvpdw_cosim import __version__
-from pvpdw_cosim.codegen import MODEL_IDENTIFIER, n_indicators
+from pvpdw_cosim.fmu.codegen import MODEL_IDENTIFIER, n_indicators
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import Table, Variable
 

@@ -18,7 +18,8 @@ from pathlib import Path
 import casadi as ca
 import fmpy
 
-from pvpdw_cosim import __version__, codegen, description
+from pvpdw_cosim import __version__
+from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 
@@ -37,7 +38,7 @@ def _package_files() -> list[Path]:
     here = Path(__file__).parent
     files = [Path(str(model / n)) for n in ("variables.toml", "variables.py", "biped.py")]
     files += [Path(str(layer / n)) for n in LAYER_FILES]
-    files += [here / n for n in ("codegen.py", "description.py", "fmu.py")]
+    files += [here / n for n in ("codegen.py", "description.py", "build.py")]
     return files
 
 

@@ -1,6 +1,6 @@
 """Random sequences of FMI 2.0 calls against the FMU binary.
 
-    python -m pvpdw_cosim.export.fuzz [--fmu FMU] [--seed N] [--calls N] [--verbose]
+    python -m pvpdw_cosim.conformance.fuzz [--fmu FMU] [--seed N] [--calls N] [--verbose]
 
 drives the shared library directly through ctypes: instantiation of both interface types
 (also with a wrong GUID, missing callbacks or no logger), every setter and getter with valid
@@ -582,7 +582,7 @@ def _short(a) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pvpdw_cosim.export.fuzz", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m pvpdw_cosim.conformance.fuzz", description=__doc__.splitlines()[0])
     p.add_argument("--fmu", help="FMU to fuzz (default: the cached build of the installed sources)")
     p.add_argument("--seed", type=int, default=None, help=f"random seed (default ${SEED_ENV} or {DEFAULT_SEED})")
     p.add_argument("--calls", type=int, default=20000, help="number of FMI calls (default 20000)")
@@ -595,7 +595,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.fmu:
         fmu_path = Path(args.fmu)
     else:
-        from pvpdw_cosim.fmu import ensure_fmu
+        from pvpdw_cosim.fmu.build import ensure_fmu
         fmu_path = ensure_fmu()
     if args.self_test:
         print(json.dumps(self_test(fmu_path), indent=1))

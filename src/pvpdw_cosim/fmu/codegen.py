@@ -72,7 +72,7 @@ def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, mo
     bools = [v for v in table.variables if v.type == "Boolean"]
     reals.sort(key=lambda v: v.value_reference)
     params = table.model_parameters
-    header = "/* Generated from model/variables.toml by pvpdw_cosim.codegen: do not edit. */"
+    header = "/* Generated from model/variables.toml by pvpdw_cosim.fmu.codegen: do not edit. */"
     sizes = [
         header, "#ifndef MODEL_SIZES_H", "#define MODEL_SIZES_H", "",
         f"#define N_REAL {len(reals)}", f"#define N_INTEGER {len(ints)}",

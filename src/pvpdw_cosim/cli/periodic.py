@@ -13,9 +13,9 @@ import sys
 import time
 from pathlib import Path
 
-from . import params as parameters
-from .collocation import Scheme
-from .gait import GaitNotFound
+from pvpdw_cosim.periodic import params as parameters
+from pvpdw_cosim.periodic.collocation import Scheme
+from pvpdw_cosim.periodic.gait import GaitNotFound
 
 
 def _fail(message: str) -> SystemExit:
@@ -101,7 +101,7 @@ def add_parsers(subparsers) -> None:
 
 def run_periodic(args: argparse.Namespace) -> int:
     """Handler of `pvpdw periodic`."""
-    from .continuation import gait_at
+    from pvpdw_cosim.periodic.continuation import gait_at
 
     k = _period(args.period)
     overrides = _overrides(args.param)
@@ -147,8 +147,8 @@ def _continued(items: list[str]) -> tuple[str, dict[str, float]]:
 
 def run_continue(args: argparse.Namespace) -> int:
     """Handler of `pvpdw continue`."""
-    from .continuation import Settings, analyse
-    from .output import write
+    from pvpdw_cosim.periodic.continuation import Settings, analyse
+    from pvpdw_cosim.periodic.output import write
 
     name, overrides = _continued(args.param)
     start, stop = _number(args.start, "--from"), _number(args.stop, "--to")

@@ -1,6 +1,6 @@
 """Memory and isolation checks of the FMI layer with the C stress driver (fmu_build/stress_cosim.c).
 
-    python -m pvpdw_cosim.export.memcheck [--cycles 1000] [--threads 8] [--skip-valgrind]
+    python -m pvpdw_cosim.conformance.memcheck [--cycles 1000] [--threads 8] [--skip-valgrind]
 
 builds the C tree (cached per variant) and runs
 
@@ -115,7 +115,7 @@ def isolation_checks(threads: int = 8) -> list[Check]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pvpdw_cosim.export.memcheck", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m pvpdw_cosim.conformance.memcheck", description=__doc__.splitlines()[0])
     p.add_argument("--cycles", type=int, default=1000)
     p.add_argument("--threads", type=int, default=8)
     p.add_argument("--skip-valgrind", action="store_true")

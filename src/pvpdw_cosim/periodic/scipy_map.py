@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import model
+from . import model_functions as mf
 
 
 @dataclass
@@ -39,7 +39,7 @@ class SimRun:
 
 
 def _events(p: np.ndarray):
-    ind = model.functions()["indicators"]
+    ind = mf.functions()["indicators"]
 
     def heel(t, x):
         return float(ind(x, p)[0])
@@ -55,7 +55,7 @@ def _events(p: np.ndarray):
 def is_heel_strike(x: np.ndarray) -> bool:
     """A guard crossing is a heel strike, not the mid-stance scuffing crossing (the model's
     test, biped.is_heel_strike, as in the FMU)."""
-    return bool(float(model.functions()["strike"](model.full_state(np.asarray(x, float)[:model.N_MECH]))))
+    return bool(float(mf.functions()["strike"](mf.full_state(np.asarray(x, float)[:mf.N_MECH]))))
 
 
 def simulate_step(x_plus: np.ndarray, p: np.ndarray, rtol: float = 1e-12, atol: float = 1e-12,
@@ -66,9 +66,9 @@ def simulate_step(x_plus: np.ndarray, p: np.ndarray, rtol: float = 1e-12, atol: 
     over. Returns (step, None), (step, reason) for an unphysical impact, or (None, reason)
     if the robot falls or never strikes.
     """
-    rhs = model.buffered_rhs(p)
-    x = np.zeros(model.N_STATE)
-    x[:model.N_MECH] = x_plus
+    rhs = mf.buffered_rhs(p)
+    x = np.zeros(mf.N_STATE)
+    x[:mf.N_MECH] = x_plus
     heel, fall = _events(p)
     t, ts, xs, pieces = 0.0, [], [], []
     while True:
@@ -88,10 +88,10 @@ def simulate_step(x_plus: np.ndarray, p: np.ndarray, rtol: float = 1e-12, atol: 
         # scuffing crossing: restart just past it, where the indicator is negative again
         t, x = t + 1e-9, sol.sol(t + 1e-9)
     T, xe = t, x
-    imp = model.impact(xe, p)
+    imp = mf.impact(xe, p)
     alpha_prev, alpha = -float(x_plus[0]), float(xe[0])
     rec = {"t_impact": t0 + T, "alpha_prev": alpha_prev, "alpha": alpha, "T": T,
-           **model.descriptors(alpha_prev, alpha, T, xe[4], xe[5], p),
+           **mf.descriptors(alpha_prev, alpha, T, xe[4], xe[5], p),
            "abs_work": float(xe[5]), "impulse_x": imp["impulse_x"], "impulse_y": imp["impulse_y"],
            "liftoff_speed": imp["liftoff_speed"], "E_loss": imp["E_loss"],
            "state_plus": tuple(float(v) for v in imp["x_plus"])}
@@ -111,7 +111,7 @@ def simulate_step(x_plus: np.ndarray, p: np.ndarray, rtol: float = 1e-12, atol: 
 def simulate(x_plus: np.ndarray, p: np.ndarray, n_steps: int, **kw) -> SimRun:
     """Simulate up to n_steps steps from a post-impact mechanical state."""
     run = SimRun()
-    x, t0 = np.asarray(x_plus, float)[:model.N_MECH], 0.0
+    x, t0 = np.asarray(x_plus, float)[:mf.N_MECH], 0.0
     for _ in range(n_steps):
         step, reason = simulate_step(x, p, t0=t0, **kw)
         if step is not None:
@@ -125,10 +125,10 @@ def simulate(x_plus: np.ndarray, p: np.ndarray, n_steps: int, **kw) -> SimRun:
 
 def step_map(y: np.ndarray, p: np.ndarray, **kw) -> np.ndarray:
     """Reduced step-to-step map on the section, y = (theta1, dtheta1, dtheta2)."""
-    step, reason = simulate_step(model.section_embedding() @ np.asarray(y, float), p, **kw)
+    step, reason = simulate_step(mf.section_embedding() @ np.asarray(y, float), p, **kw)
     if step is None:
         raise RuntimeError(reason)
-    return model.section_coordinates(np.array(step.record["state_plus"]))
+    return mf.section_coordinates(np.array(step.record["state_plus"]))
 
 
 def fd_jacobian(y: np.ndarray, p: np.ndarray, k: int = 1, h: float = 1e-6, **kw) -> np.ndarray:

@@ -596,7 +596,7 @@ def casadi_rhs(params: dict[str, float] | None = None, buffer: bool = False):
         p[names.index(k)] = v
     u = np.zeros(2)
     if buffer:
-        from pvpdw_cosim.periodic.model import buffered_rhs
+        from pvpdw_cosim.periodic.model_functions import buffered_rhs
         return buffered_rhs(p, u), ode, p
 
     def rhs(t, x):
@@ -725,7 +725,7 @@ class CountingSim:
 def _harness_sweep():
     """The harness's sweep module, if it has the API this benchmark uses."""
     try:
-        from pvpdw_cosim.harness import sweep
+        from pvpdw_cosim.steady import sweep
     except ImportError:
         return None
     if all(hasattr(sweep, n) for n in ("SweepSpec", "run_sweep", "run_sweeps")):
@@ -853,7 +853,7 @@ def row_sweep_two(ctx: Context) -> Row:
 def _periodic():
     """The periodic package's modules, if they have the API this benchmark uses."""
     try:
-        from pvpdw_cosim.periodic import continuation, gait, model
+        from pvpdw_cosim.periodic import continuation, gait, model_functions as model
     except ImportError:
         return None
     need = {gait: ("find_gait", "periodic_bvp"),
@@ -1143,7 +1143,7 @@ def run(sizes: Sizes, only: list[str] | None = None, skip: list[str] | None = No
         log: Callable[[str], None] = lambda s: print(s, file=sys.stderr, flush=True),
         quick: bool = False, fmu: str | Path | None = None) -> tuple[list[Row], dict, dict]:
     """Measure the rows; return them, the accuracy check and the machine description."""
-    from pvpdw_cosim.fmu import ensure_fmu
+    from pvpdw_cosim.fmu.build import ensure_fmu
     from pvpdw_cosim.simulate import Simulator
     keys = [k for k in ALL_ROWS if (not only or k in only) and k not in (skip or [])
             and not (quick and k in QUICK_SKIP)]
