@@ -4,7 +4,6 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, field
-from collections.abc import Mapping
 from functools import lru_cache
 from pathlib import Path
 
@@ -125,27 +124,3 @@ def load(path: str | Path = TABLE_PATH) -> Table:
     if len(set(names)) != len(names):
         raise ValueError(f"{path}: duplicate variable names")
     return Table(tuple(rows), {v.name: v for v in rows})
-
-
-def parameter_values(overrides: Mapping[str, float | bool] | None = None,
-                     table: Table | None = None) -> dict[str, float | bool]:
-    """All model parameters (robot, then settings) in the order the CasADi functions take
-    them: the table's start values with `overrides` applied, each checked against its range,
-    and R < a + b (the foot's arc centre must lie on the leg). ValueError names the problem."""
-    table = table or load()
-    rows = {v.name: v for v in table.model_parameters}
-    values: dict[str, float | bool] = {n: v.start for n, v in rows.items()}
-    for name, value in (overrides or {}).items():
-        if name not in rows:
-            raise ValueError(f"unknown parameter {name!r}; parameters are: {', '.join(rows)}")
-        if rows[name].type == "Boolean":
-            values[name] = bool(value)
-            continue
-        problem = rows[name].check(float(value))
-        if problem:
-            raise ValueError(problem)
-        values[name] = float(value)
-    if not values["R"] < values["a"] + values["b"]:
-        raise ValueError(f"R = {values['R']} must be smaller than the leg length a + b = "
-                         f"{values['a'] + values['b']}")
-    return values

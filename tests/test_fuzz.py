@@ -19,7 +19,7 @@ SEEDS = [DEFAULT_SEED] + ([int(os.environ[SEED_ENV])] if os.environ.get(SEED_ENV
 
 
 def run_fuzzer(fmu_path, seed, calls=N_CALLS, library=None, env=None) -> dict:
-    cmd = [sys.executable, "-m", "pvpdw_cosim.conformance.fuzz", "--fmu", str(fmu_path), "--seed", str(seed),
+    cmd = [sys.executable, "-m", "pvpdw_cosim.cli", "fuzz", "--fmu", str(fmu_path), "--seed", str(seed),
            "--calls", str(calls)]
     if library:
         cmd += ["--library", str(library)]
@@ -75,7 +75,7 @@ def test_fuzz_under_address_sanitizer(fmu_path):
 
 def _self_test(fmu_path) -> dict:
     # in a subprocess: the fuzzer registers its logger with fmpy's process-global logger proxy
-    r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.conformance.fuzz", "--fmu", str(fmu_path), "--self-test"],
+    r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.cli", "fuzz", "--fmu", str(fmu_path), "--self-test"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     return json.loads(r.stdout)

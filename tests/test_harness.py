@@ -16,10 +16,13 @@ import time
 import numpy as np
 import pytest
 
-from pvpdw_cosim.steady.gait import (detect_period, find_gait, full_params, settle,
-                                      total_mass)
-from pvpdw_cosim.steady.sweep import (SweepSpec, fall_value, paths,
-                                       read_records, rows, run_sweep, run_sweeps)
+from pvpdw_cosim.params import robot, total_mass
+from pvpdw_cosim.records import read_records, rows
+from pvpdw_cosim.steady.analysis import fall_value
+from pvpdw_cosim.steady.find import find_steady_gait
+from pvpdw_cosim.steady.gait import settle
+from pvpdw_cosim.steady.period import detect_period
+from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweep, run_sweeps
 
 # the installed console script (as a user runs it), next to this interpreter
 _SCRIPT = os.path.join(os.path.dirname(sys.executable), "pvpdw")
@@ -71,24 +74,24 @@ def test_period_one_below_and_two_at_table_one(down_sweep, sim):
     # Table I state comes back after two steps and not after one
     r1 = ones[-1]
     x1 = np.array(r1["steps"]["state_plus"][-1])
-    p1 = full_params({"l_T": r1["value"]})
+    p1 = robot({"l_T": r1["value"]})
     assert np.abs(sim.step_map(x1, p1, n=1, tol=1e-10) - x1).max() < 1e-7
     x2 = np.array(recs[0]["steps"]["state_plus"][-1])
     assert np.abs(sim.step_map(x2, {}, n=2, tol=1e-10) - x2).max() < 1e-7
     assert np.abs(sim.step_map(x2, {}, n=1, tol=1e-10) - x2).max() > 1e-2
 
 
-def test_find_gait_reaches_small_l_T_by_continuation(sim):
-    direct = find_gait(sim, {"l_T": 0.1}, approach="never")
+def test_find_steady_gait_reaches_small_l_T_by_continuation(sim):
+    direct = find_steady_gait(sim, {"l_T": 0.1}, approach="never")
     assert direct.fell  # l_T = 0.1 falls from Table I's start state
-    g = find_gait(sim, {"l_T": 0.1})
+    g = find_steady_gait(sim, {"l_T": 0.1})
     assert not g.fell and g.period == 1 and g.approach
     assert any("continuation" in n for n in g.notes)
     assert g.params["l_T"] == 0.1 and g.approach[-1]["l_T"] == 0.1
 
 
 def test_table_one_two_period_gait_has_equal_dX_and_dE(sim):
-    g = find_gait(sim)
+    g = find_steady_gait(sim)
     assert g.period == 2 and not g.notes
     s1, s2 = g.cycle_steps
     assert abs(s1["alpha"] - s2["alpha"]) > 0.05           # two different steps ...
@@ -106,9 +109,9 @@ def test_table_one_two_period_gait_has_equal_dX_and_dE(sim):
 
 def test_specific_resistance_bound_and_restored_energy(down_sweep):
     spec, recs = down_sweep
-    tan_phi = math.tan(full_params()["phi"])
+    tan_phi = math.tan(robot()["phi"])
     for r in recs:
-        p = full_params(spec.params_at(r["value"]))
+        p = robot(spec.params_at(r["value"]))
         Mg = total_mass(p) * p["g"]
         steps = rows(r["steps"])
         for s in steps:
@@ -213,7 +216,7 @@ def test_gait_command_json():
 
 
 def test_figures_command_writes_pngs_with_checked_data(tmp_path):
-    from pvpdw_cosim.plots.paper import read_csv
+    from pvpdw_cosim.records import read_csv
     out = tmp_path / "figs"
     r = subprocess.run(PVPDW + ["figures", "--out", str(out), "--step", "0.05", "--fine-step",
                                 "0.02", "--transient", "150", "--record", "16", "--quiet",

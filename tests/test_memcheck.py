@@ -1,7 +1,7 @@
 """Memory and isolation of the FMI layer, with the C stress driver (fmu_build/stress_cosim.c):
 1000 instantiate/initialize/simulate/free cycles under valgrind and under AddressSanitizer,
 two instances in one thread and eight in eight threads giving a lone instance's results,
-ThreadSanitizer on the threads. `python -m pvpdw_cosim.conformance.memcheck` runs the same."""
+ThreadSanitizer on the threads. `pvpdw memcheck` runs the same."""
 from __future__ import annotations
 
 import re

@@ -13,10 +13,10 @@ import sys
 import numpy as np
 import pytest
 
-from pvpdw_cosim.cli import periodic as commands
+from pvpdw_cosim.cli import main as pvpdw_main
 from pvpdw_cosim.periodic import continuation, gait, model_functions as model, scipy_map as simulation, stability
 from pvpdw_cosim.periodic.collocation import Scheme
-from pvpdw_cosim.periodic.params import parameter_vector
+from pvpdw_cosim import params
 
 # a post-impact state away from the Table I gait: the cold guess must not start on it
 COLD_START = np.array([-0.3, 0.3, 0.8, 0.8])
@@ -24,12 +24,12 @@ COLD_START = np.array([-0.3, 0.3, 0.8, 0.8])
 
 @pytest.fixture(scope="module")
 def one_period():
-    return gait.find_gait(1, x_start=COLD_START)
+    return gait.solve_from_simulation(1, x_start=COLD_START)
 
 
 @pytest.fixture(scope="module")
 def two_period():
-    return gait.find_gait(2)
+    return gait.solve_from_simulation(2)
 
 
 @pytest.fixture(scope="module")
@@ -52,16 +52,16 @@ def test_one_period_matches_reference(one_period, reference):
 
 def test_restored_energy_is_eq21(one_period, two_period):
     """dE = M g tan(phi) dX for every step (Eq. 21), from the collocated work state."""
-    p = parameter_vector()
+    p = params.vector()
     for g in (one_period, two_period):
         for s in g.steps:
-            assert s["dE"] == pytest.approx(model.total_mass_g(p) * np.tan(0.01) * s["dX"], abs=1e-10)
+            assert s["dE"] == pytest.approx(params.total_mass(params.as_dict(p)) * p[params.index('g')] * np.tan(0.01) * s["dX"], abs=1e-10)
             assert s["SR"] >= np.tan(0.01)
 
 
 def test_mesh_converged(one_period):
     """A coarser mesh and other points give the same gait: the discretisation error is small."""
-    coarse = gait.find_gait(1, guess=None, scheme=Scheme(16, 5, "radau"))
+    coarse = gait.solve_from_simulation(1, guess=None, scheme=Scheme(16, 5, "radau"))
     for key in ("alpha", "T", "SR"):
         assert coarse.steps[0][key] == pytest.approx(one_period.steps[0][key], abs=1e-8)
 
@@ -162,7 +162,7 @@ def test_continued_two_period_matches_direct_solve(pd_analysis):
     """A point of the switched branch solves the 2-period BVP found from a simulation guess."""
     br = next(b for b in pd_analysis.branches if b.period == 2)
     pt = br.points[-1]
-    direct = gait.find_gait(2, p=pt.gait.p)
+    direct = gait.solve_from_simulation(2, p=pt.gait.p)
     np.testing.assert_allclose(sorted(direct.alphas), sorted(pt.gait.alphas), atol=1e-9)
 
 
@@ -198,7 +198,7 @@ def test_fold_and_loss_of_validity_in_psi():
 
 # ---------------------------------------------------------------------------- commands
 def test_periodic_command_json(capsys):
-    assert commands.main(["periodic", "--period", "1", "--param", "l_T=0.3", "--json"]) == 0
+    assert pvpdw_main(["periodic", "--period", "1", "--param", "l_T=0.3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert {"state_plus", "steps", "cycle_v", "cycle_SR", "multipliers", "stable"} <= set(out)
     assert {"T", "alpha", "dX", "v", "dE", "SR"} <= set(out["steps"][0])
@@ -209,7 +209,7 @@ def test_periodic_command_json(capsys):
 def test_continue_command_writes_files(tmp_path, capsys):
     sweep = tmp_path / "sweep.csv"
     sweep.write_text("param,alpha\n0.18,0.222\n0.19,0.23\n0.19,0.21\n")
-    rc = commands.main(["continue", "--param", "l_T", "--from", "0.17", "--to", "0.2",
+    rc = pvpdw_main(["continue", "--param", "l_T", "--from", "0.17", "--to", "0.2",
                         "--param", "R=0.3", "--max-period", "2", "--json", "--no-progress",
                         "--out", str(tmp_path), "--sweep", str(sweep)])
     assert rc == 0
@@ -246,7 +246,7 @@ def test_generated_code_matches_interpreted():
     """The collocation step generated to C gives the same residual, Jacobian and gait."""
     scheme = Scheme(12, 3)
     interp, comp = (gait.periodic_bvp(1, scheme, cg) for cg in (False, True))
-    g = gait.find_gait(1, scheme=scheme)
+    g = gait.solve_from_simulation(1, scheme=scheme)
     w, p = g.W + 1e-3, g.p
     np.testing.assert_allclose(np.asarray(comp.residual(w, p)), np.asarray(interp.residual(w, p)),
                                atol=1e-13)

@@ -14,12 +14,12 @@ from pvpdw_cosim.periodic import gait, model_functions as model, stability
 
 @pytest.fixture(scope="module")
 def one_period():
-    return gait.find_gait(1)
+    return gait.solve_from_simulation(1)
 
 
 @pytest.fixture(scope="module")
 def two_period():
-    return gait.find_gait(2)
+    return gait.solve_from_simulation(2)
 
 
 def _fmu_reduced_map(sim, y: np.ndarray, k: int = 1) -> np.ndarray:

@@ -5,7 +5,7 @@ import numpy as np
 
 from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweep
 from pvpdw_cosim.plots.bifurcation import read_sweep
-from pvpdw_cosim.periodic.gait import find_gait
+from pvpdw_cosim.periodic.gait import solve_from_simulation
 
 
 def test_sweep_file_overlays_and_matches_the_collocation_gaits(tmp_path, sim):
@@ -20,6 +20,6 @@ def test_sweep_file_overlays_and_matches_the_collocation_gaits(tmp_path, sim):
         assert len(x) == 3 * 4
         assert np.allclose(x, np.repeat([0.10, 0.12, 0.14], 4))
     for r in records:   # the sweep's last post-impact state seeds the BVP's guess
-        gait = find_gait(1, {"l_T": r["value"]}, x_start=tuple(r["steps"]["state_plus"][-1]))
+        gait = solve_from_simulation(1, {"l_T": r["value"]}, x_start=tuple(r["steps"]["state_plus"][-1]))
         assert gait.stable
         assert np.allclose(r["steps"]["alpha"], gait.steps[0]["alpha"], atol=1e-7)

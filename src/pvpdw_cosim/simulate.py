@@ -20,7 +20,8 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Discard, fmi2Integer, fmi2Real, fmi2True,
 
 from pvpdw_cosim.fmi_logging import make_callbacks, release
 from pvpdw_cosim.fmu.build import ensure_fmu
-from pvpdw_cosim.model.variables import load, parameter_values
+from pvpdw_cosim import params as parameters
+from pvpdw_cosim.params import STATES, default_state
 
 # per-step record: key -> FMU output it is read from
 STEP_FIELDS = {
@@ -30,7 +31,6 @@ STEP_FIELDS = {
     "liftoff_speed": "liftoff_speed_last", "E_loss": "E_loss_last",
 }
 PLUS = ("theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
-STATES = ("theta1", "theta2", "dtheta1", "dtheta2")
 # The gait-following communication step: the first is FIRST_COMM_STEP, then COMM_STEP_FRACTION
 # of the last step period (at least MIN_COMM_STEP). The benchmark's loops use the same rule.
 FIRST_COMM_STEP = 0.3
@@ -54,19 +54,6 @@ class Run:
 
     def column(self, key: str) -> np.ndarray:
         return np.array([s[key] for s in self.steps])
-
-
-def default_state() -> tuple[float, float, float, float]:
-    """The table's start state: a post-impact state from which Table I walks."""
-    d = load().defaults("state")
-    return tuple(float(d[n]) for n in STATES)  # type: ignore[return-value]
-
-
-def check_params(params: Mapping[str, float] | None) -> dict[str, float]:
-    """`params` checked against the table (names, ranges, R < a + b); ValueError names the
-    problem. Returns them converted (float, or bool for Boolean settings)."""
-    full = parameter_values(params)
-    return {name: full[name] for name in (params or {})}
 
 
 class Simulator:
@@ -123,7 +110,7 @@ class Simulator:
     def start(self, state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
               tol: float = 1e-10, u_ext: tuple[float, float] = (0.0, 0.0)) -> None:
         """Reset the instance and initialize it at `state` (post-impact) with `params`."""
-        params = check_params(params)
+        params = parameters.check(params)
         state = tuple(state) if state is not None else default_state()
         if len(state) != 4 or not all(math.isfinite(s) for s in state):
             raise ValueError(f"state must be 4 finite numbers (theta1, theta2, dtheta1, dtheta2), got {state}")

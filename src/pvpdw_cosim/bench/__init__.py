@@ -26,7 +26,6 @@ work a rollback (fmi2SetFMUstate) undoes is read before the rollback and added b
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -374,7 +373,7 @@ def _sim_rhs_count(ctx: Context, n: int) -> int | None:
 def bare_fmpy_run(sim, n: int, tol: float, count_rhs: bool = False) -> dict:
     """The Simulator's FMI call sequence straight on fmpy's ctypes functions (no wrappers,
     arrays allocated once). Returns the first step's record and call counts."""
-    from pvpdw_cosim.simulate import STATES, default_state
+    from pvpdw_cosim.params import STATES, default_state
     fmu = sim.fmu
     F = fmu._functions
     comp = fmu.component
@@ -447,7 +446,7 @@ def row_c_loop(ctx: Context) -> Row:
     nat, sim, n = ctx.native, ctx.sim, ctx.sizes.c_steps
     if nat.driver is None:
         return Row("c-loop", "FMU from C: same calls, dlopen", None, "step", note="n/a: " + "; ".join(nat.problems))
-    from pvpdw_cosim.simulate import STATES, default_state
+    from pvpdw_cosim.params import STATES, default_state
     vrs, i_T, i_alpha = _record_layout(sim)
     lib = Path(sim._unzip) / "binaries" / _platform() / (sim.md.coSimulation.modelIdentifier + _ext())
     argv = [str(nat.driver), str(lib), sim.md.guid, str(n), str(ctx.sizes.repeats + 1), repr(TOL),
@@ -856,7 +855,7 @@ def _periodic():
         from pvpdw_cosim.periodic import continuation, gait, model_functions as model
     except ImportError:
         return None
-    need = {gait: ("find_gait", "periodic_bvp"),
+    need = {gait: ("solve_from_simulation", "periodic_bvp"),
             continuation: ("branch_system", "first_point", "trace", "Settings"), model: ("functions", "rhs_calls")}
     if all(hasattr(mod, n) for mod, names in need.items() for n in names):
         return gait, continuation, model
@@ -886,14 +885,14 @@ def row_fixed_point(ctx: Context) -> Row:
     mods = _periodic()
     if mods is None:
         return Row("fixed-point", "1-period gait, cold guess (BVP)", None, "run",
-                   note="n/a: the periodic package is not there (or lacks find_gait)")
+                   note="n/a: the periodic package is not there (or lacks solve_from_simulation)")
     gait_mod, _, model = mods
     t0 = time.perf_counter()
-    g = gait_mod.find_gait(1)                   # first call: builds the BVP and its solver
+    g = gait_mod.solve_from_simulation(1)                   # first call: builds the BVP and its solver
     first = time.perf_counter() - t0
-    times, g = wall_repeats(lambda: gait_mod.find_gait(1), ctx.sizes.periodic_repeats)
+    times, g = wall_repeats(lambda: gait_mod.solve_from_simulation(1), ctx.sizes.periodic_repeats)
     with _CountOde(model) as c:                 # untimed: the guess simulation's RHS calls
-        g = gait_mod.find_gait(1)
+        g = gait_mod.solve_from_simulation(1)
     iters = int(g.info.get("iterations") or 0)
     n_col = _colloc_points(gait_mod)
     ref = ctx.results.get("fmu_ref")
@@ -904,7 +903,7 @@ def row_fixed_point(ctx: Context) -> Row:
     ctx.results["periodic_gait"] = g
     return Row("fixed-point", "1-period gait, cold guess (BVP)", median(times), "run",
                n_rhs=c.calls + iters * n_col, repeats=times,
-               note=f"periodic.gait.find_gait(1): guess by simulation ({c.calls} ode calls) + "
+               note=f"periodic.gait.solve_from_simulation(1): guess by simulation ({c.calls} ode calls) + "
                     f"{iters} Newton its x {n_col} colloc. pts; multipliers {mult}{err}; "
                     f"first call {first:.2f} s (builds the solver){_cpu_note()}")
 
@@ -916,13 +915,13 @@ def row_continuation(ctx: Context, codegen: bool = False) -> Row:
     if mods is None:
         return Row(key, label, None, "run", note="n/a: the periodic package is not there")
     gait_mod, cont, _ = mods
-    g = ctx.results.get("periodic_gait") or gait_mod.find_gait(1)
+    g = ctx.results.get("periodic_gait") or gait_mod.solve_from_simulation(1)
     n_pts = ctx.sizes.branch_points
     settings = cont.Settings(max_points=n_pts, ds_max=0.0075)
     t0 = time.perf_counter()
     system = cont.branch_system("l_T", 1, codegen=codegen)   # built (and compiled) once per process
     if codegen:
-        gait_mod.find_gait(1, codegen=True)
+        gait_mod.solve_from_simulation(1, codegen=True)
     build = time.perf_counter() - t0
     iters = [0]
     correct = system.correct
@@ -1176,47 +1175,3 @@ def to_json(rows: list[Row], acc: dict, info: dict) -> dict:
                       "note": r.note} for r in rows],
             "accuracy": acc, "machine": info,
             "targets": [{"target": t, "value": v, "passed": ok} for t, v, ok in targets(by, acc)]}
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="pvpdw bench", description=__doc__.splitlines()[0])
-    _add_arguments(parser)
-    return cmd_bench(parser.parse_args(argv))
-
-
-def _add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--quick", action="store_true",
-                   help="tiny sizes, one repeat (a smoke test: seconds, not a measurement)")
-    p.add_argument("--repeats", type=int, help="repeats of the step rows (default 5; median)")
-    p.add_argument("--only", nargs="+", metavar="ROW", help=f"rows to run ({', '.join(ALL_ROWS)})")
-    p.add_argument("--skip", nargs="+", metavar="ROW", help="rows to leave out")
-    p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
-    p.add_argument("--markdown", action="store_true", help="print the table as Markdown")
-    p.add_argument("--fmu", metavar="PATH",
-                   help="benchmark this FMU (default: the cached build of the installed sources; "
-                        "the periodic rows do not use the FMU)")
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    sizes = Sizes.quick() if args.quick else Sizes()
-    if args.repeats:
-        if args.repeats < 1:
-            raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
-        sizes.repeats = args.repeats
-    rows, acc, info = run(sizes, args.only, args.skip, quick=args.quick, fmu=args.fmu)
-    print(report(rows, acc, info, markdown=args.markdown, quick=args.quick))
-    if args.json:
-        Path(args.json).write_text(json.dumps(to_json(rows, acc, info), indent=1) + "\n")
-    if acc.get("steps_compared") and not acc.get("passed"):
-        return 1
-    return 0
-
-
-def add_parsers(sub) -> None:
-    p = sub.add_parser("bench", help="benchmark a step, a sweep and a continuation against baselines")
-    _add_arguments(p)
-    p.set_defaults(func=cmd_bench)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,103 +1,45 @@
-"""The harness's subcommands: `pvpdw gait`, `pvpdw sweep`, `pvpdw figures`, `pvpdw animate`."""
+"""`pvpdw gait`, `pvpdw sweep`, `pvpdw figures`, `pvpdw animate`: gaits by simulation."""
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 
-from pvpdw_cosim.cli import UserError, parse_params
-from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL
+from pvpdw_cosim.cli.args import (add_param, count, non_negative, number, numbers, parameters,
+                                  positive, state, value_sets)
+from pvpdw_cosim.errors import InputError
+
+# defaults of the options (the values of pvpdw_cosim.steady.gait, kept here so that building
+# the parser imports no feature; tests/test_layout.py checks that they agree)
+DEFAULT_TRANSIENT = 300
+DEFAULT_RECORD = 32
+SIM_TOL = 1e-10
+PERIOD_TOL = 1e-6
 
 FIGURES = ("fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "anim")
 
 
-# ---------------------------------------------------------------------------- argument types
-def _number(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
-
-
-def _positive(text: str) -> float:
-    value = _number(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
-    return value
-
-
-def _state(text: str) -> tuple[float, ...]:
-    parts = [p for p in text.replace(",", " ").split() if p]
-    try:
-        state = tuple(float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not 4 numbers") from None
-    if len(state) != 4:
-        raise argparse.ArgumentTypeError(
-            f"need 4 numbers theta1,theta2,dtheta1,dtheta2, got {len(state)}")
-    return state
-
-
-def _numbers(text: str) -> list[float]:
-    try:
-        return [float(p) for p in text.split(",") if p.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
-
-
-def parse_sets(items: list[str] | None) -> list[dict[str, float]]:
-    """['R=0.3,0.4', 'phi=0.01'] -> [{'R': 0.3, 'phi': 0.01}, {'R': 0.4, 'phi': 0.01}]."""
-    names, choices = [], []
-    for item in items or []:
-        name, sep, values = item.partition("=")
-        name = name.strip()
-        if not sep or not name or not values.strip():
-            raise UserError(f"--set expects NAME=VALUE[,VALUE...], got {item!r}")
-        if name in names:
-            raise UserError(f"--set {name} is given twice; list its values with commas")
-        try:
-            nums = [float(v) for v in values.split(",")]
-        except ValueError:
-            raise UserError(f"--set {name}: {values!r} is not a comma-separated list of numbers") from None
-        names.append(name)
-        choices.append(nums)
-    combos = [dict(zip(names, c)) for c in itertools.product(*choices)]
-    for c in combos:
-        parse_params([f"{k}={v!r}" for k, v in c.items()])  # names and ranges
-    return combos
-
-
 def _add_sim_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--transient", type=_count, default=DEFAULT_TRANSIENT,
+    p.add_argument("--transient", type=count, default=DEFAULT_TRANSIENT,
                    help=f"steps walked before recording (default {DEFAULT_TRANSIENT})")
-    p.add_argument("--record", type=_count, default=DEFAULT_RECORD,
+    p.add_argument("--record", type=count, default=DEFAULT_RECORD,
                    help=f"steps recorded for the period and the plots (default {DEFAULT_RECORD})")
-    p.add_argument("--tol", type=_positive, default=SIM_TOL,
+    p.add_argument("--tol", type=positive, default=SIM_TOL,
                    help=f"solver tolerance of the FMU (default {SIM_TOL:g})")
-    p.add_argument("--period-tol", type=_positive, default=PERIOD_TOL,
+    p.add_argument("--period-tol", type=positive, default=PERIOD_TOL,
                    help=f"max spread of post-impact states within a period class "
                         f"(default {PERIOD_TOL:g})")
 
 
 # ---------------------------------------------------------------------------- gait
 def cmd_gait(args: argparse.Namespace) -> int:
-    from pvpdw_cosim.steady.gait import find_gait, table_params
+    from pvpdw_cosim.params import table_params
+    from pvpdw_cosim.steady.find import find_steady_gait
     from pvpdw_cosim.simulate import Simulator
-    params = parse_params(args.param)
+    params = parameters(args.param)
     if args.record < 2:
-        raise UserError(f"--record must be at least 2, got {args.record}")
+        raise InputError(f"--record must be at least 2, got {args.record}")
     with Simulator() as sim:
-        g = find_gait(sim, params, args.state, args.transient, args.record,
+        g = find_steady_gait(sim, params, args.state, args.transient, args.record,
                       max_transient=args.max_transient, approach=args.approach,
                       tol=args.tol, period_tol=args.period_tol)
     if args.json:
@@ -129,9 +71,9 @@ def cmd_gait(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- sweep
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from pvpdw_cosim.steady.sweep import SweepSpec, doubling_bracket, fall_value, paths, \
-        run_sweeps, summary
-    combos = parse_sets(args.set) or [{}]
+    from pvpdw_cosim.steady.analysis import doubling_bracket, fall_value, summary
+    from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweeps
+    combos = value_sets(args.set) or [{}]
     specs = [SweepSpec(args.param, args.start, args.stop, args.step, fixed,
                        transient=args.transient, record=args.record, tol=args.tol,
                        period_tol=args.period_tol,
@@ -155,9 +97,9 @@ def cmd_figures(args: argparse.Namespace) -> int:
     only = FIGURES if not args.only else tuple(args.only.split(","))
     bad = [f for f in only if f not in FIGURES]
     if bad:
-        raise UserError(f"--only: unknown figure {bad[0]!r}; choose from {', '.join(FIGURES)}")
+        raise InputError(f"--only: unknown figure {bad[0]!r}; choose from {', '.join(FIGURES)}")
     if not args.R:
-        raise UserError("--R needs at least one foot radius")
+        raise InputError("--R needs at least one foot radius")
     opts = FigureOptions(R=tuple(args.R), start=args.start, stop=args.stop, step=args.step,
                          fine_step=args.fine_step, transient=args.transient,
                          record=args.record, tol=args.tol, period_tol=args.period_tol)
@@ -172,7 +114,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
 def cmd_animate(args: argparse.Namespace) -> int:
     from pvpdw_cosim.plots.animate import animate_gait
     from pvpdw_cosim.simulate import Simulator
-    params = parse_params(args.param)
+    params = parameters(args.param)
     with Simulator() as sim:
         path = animate_gait(sim, params, args.out, n_steps=args.steps, fps=args.fps,
                             dpi=args.dpi)
@@ -184,12 +126,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("gait", help="find the steady gait for one parameter set by simulation",
                        description="Walk from the table's start state (Table I's gait), detect "
                        "the period of the post-impact states and print per-step and cycle values.")
-    p.add_argument("--param", action="append", metavar="NAME=VALUE",
-                   help="a model parameter (m m_T a b l_T I I_T R psi phi g); repeatable")
-    p.add_argument("--state", type=_state, metavar="TH1,TH2,DTH1,DTH2",
+    add_param(p)
+    p.add_argument("--state", type=state, metavar="TH1,TH2,DTH1,DTH2",
                    help="post-impact start state (default: the table's)")
     _add_sim_options(p)
-    p.add_argument("--max-transient", type=_count, default=3000,
+    p.add_argument("--max-transient", type=count, default=3000,
                    help="extend the transient up to this many steps until a period shows "
                         "(default 3000)")
     p.add_argument("--approach", choices=("auto", "always", "never"), default="auto",
@@ -204,22 +145,22 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                        "record --record steps. Each value is written as a JSON line as soon as it "
                        "is done; --resume continues an interrupted sweep.")
     p.add_argument("--param", required=True, metavar="NAME", help="the parameter to sweep")
-    p.add_argument("--from", dest="start", type=_number, required=True, help="first value")
-    p.add_argument("--to", dest="stop", type=_number, required=True,
+    p.add_argument("--from", dest="start", type=number, required=True, help="first value")
+    p.add_argument("--to", dest="stop", type=number, required=True,
                    help="last value (may be below --from: the sweep goes down)")
-    p.add_argument("--step", type=_number, required=True, help="spacing of the values (> 0)")
+    p.add_argument("--step", type=number, required=True, help="spacing of the values (> 0)")
     p.add_argument("--set", action="append", metavar="NAME=V[,V...]",
                    help="fix a parameter; a comma list makes one independent sweep per value "
                         "(run in parallel); repeatable")
     _add_sim_options(p)
-    p.add_argument("--state", type=_state, metavar="TH1,TH2,DTH1,DTH2",
+    p.add_argument("--state", type=state, metavar="TH1,TH2,DTH1,DTH2",
                    help="post-impact state at the first value (default: the table's start "
                         "state, approached from Table I if it falls)")
     p.add_argument("--continue-after-fall", action="store_true",
                    help="after a fall go on with the next value (default: stop the sweep)")
     p.add_argument("--out", default="sweeps", help="folder for the sweep files (default ./sweeps)")
     p.add_argument("--resume", action="store_true", help="continue the sweeps found in --out")
-    p.add_argument("--jobs", type=_count, default=None,
+    p.add_argument("--jobs", type=count, default=None,
                    help="parallel processes (default: one per sweep, at most the CPU count)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
@@ -231,32 +172,26 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="figures", help="folder for the figures (default ./figures)")
     p.add_argument("--sweep-dir", help="folder of sweep files to reuse (and to add missing ones to)")
     p.add_argument("--only", metavar="LIST", help=f"comma list out of {','.join(FIGURES)}")
-    p.add_argument("--R", type=_numbers, default=[0.3, 0.4],
+    p.add_argument("--R", type=numbers, default=[0.3, 0.4],
                    help="foot radii of Fig. 6 (default 0.3,0.4); Figs. 8-9 use the first")
-    p.add_argument("--from", dest="start", type=_number, default=-0.3,
+    p.add_argument("--from", dest="start", type=number, default=-0.3,
                    help="first l_T of the sweeps (default -0.3)")
-    p.add_argument("--to", dest="stop", type=_number, default=1.0,
+    p.add_argument("--to", dest="stop", type=number, default=1.0,
                    help="last l_T of the sweeps; they stop at the fall (default 1.0)")
-    p.add_argument("--step", type=_positive, default=0.01, help="l_T spacing (default 0.01)")
-    p.add_argument("--fine-step", type=_count_or_float, default=0.002,
+    p.add_argument("--step", type=positive, default=0.01, help="l_T spacing (default 0.01)")
+    p.add_argument("--fine-step", type=non_negative, default=0.002,
                    help="l_T spacing of the enlarged sweep for Figs. 8-9 (default 0.002; 0: "
                         "use the coarse sweep)")
     _add_sim_options(p)
-    p.add_argument("--jobs", type=_count, default=None, help="parallel processes for the sweeps")
+    p.add_argument("--jobs", type=count, default=None, help="parallel processes for the sweeps")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_figures)
 
     p = sub.add_parser("animate", help="a GIF of the biped walking its steady gait")
-    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="a model parameter")
-    p.add_argument("--steps", type=_count, default=4, help="steps walked (default 4)")
-    p.add_argument("--fps", type=_positive, default=20, help="frames per second (default 20)")
-    p.add_argument("--dpi", type=_count, default=72, help="resolution (default 72)")
+    add_param(p)
+    p.add_argument("--steps", type=count, default=4, help="steps walked (default 4)")
+    p.add_argument("--fps", type=positive, default=20, help="frames per second (default 20)")
+    p.add_argument("--dpi", type=count, default=72, help="resolution (default 72)")
     p.add_argument("--out", default="walk.gif", help="the GIF to write (default walk.gif)")
     p.set_defaults(func=cmd_animate)
 
-
-def _count_or_float(text: str) -> float:
-    value = _number(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value

@@ -25,11 +25,8 @@ The seed is --seed, else $PVPDW_FUZZ_SEED, else DEFAULT_SEED: a failure is repro
 """
 from __future__ import annotations
 
-import argparse
 import ctypes
-import json
 import math
-import os
 import random
 import sys
 import time
@@ -581,30 +578,8 @@ def _short(a) -> str:
     return type(a).__name__
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pvpdw_cosim.conformance.fuzz", description=__doc__.splitlines()[0])
-    p.add_argument("--fmu", help="FMU to fuzz (default: the cached build of the installed sources)")
-    p.add_argument("--seed", type=int, default=None, help=f"random seed (default ${SEED_ENV} or {DEFAULT_SEED})")
-    p.add_argument("--calls", type=int, default=20000, help="number of FMI calls (default 20000)")
-    p.add_argument("--library", help="fuzz this build of the binary instead of the FMU's (for example one "
-                                     "built with AddressSanitizer; the FMU gives the model description)")
-    p.add_argument("--verbose", action="store_true", help="print every call to stderr")
-    p.add_argument("--self-test", action="store_true", help="check that the checker catches injected faults")
-    args = p.parse_args(argv)
-    seed = args.seed if args.seed is not None else int(os.environ.get(SEED_ENV, DEFAULT_SEED))
-    if args.fmu:
-        fmu_path = Path(args.fmu)
-    else:
-        from pvpdw_cosim.fmu.build import ensure_fmu
-        fmu_path = ensure_fmu()
-    if args.self_test:
-        print(json.dumps(self_test(fmu_path), indent=1))
-        return 0
-    fz = Fuzzer(fmu_path, seed, verbose=args.verbose, library=args.library)
-    summary = fz.run(args.calls)
-    print(json.dumps(summary, indent=1))
-    return 1 if summary["n_violations"] else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def run(fmu_path: str | Path, seed: int = DEFAULT_SEED, calls: int = 20000,
+        library: str | Path | None = None, verbose: bool = False) -> dict:
+    """Fuzz `calls` FMI calls with `seed` against the FMU's binary (or `library`, another
+    build of it, e.g. with AddressSanitizer); the JSON-ready summary."""
+    return Fuzzer(Path(fmu_path), seed, verbose=verbose, library=library).run(calls)

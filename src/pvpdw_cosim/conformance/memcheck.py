@@ -1,6 +1,6 @@
 """Memory and isolation checks of the FMI layer with the C stress driver (fmu_build/stress_cosim.c).
 
-    python -m pvpdw_cosim.conformance.memcheck [--cycles 1000] [--threads 8] [--skip-valgrind]
+    pvpdw memcheck [--cycles 1000] [--threads 8] [--skip-valgrind]
 
 builds the C tree (cached per variant) and runs
 
@@ -13,16 +13,14 @@ builds the C tree (cached per variant) and runs
 - pair and threads on the plain build: every instance's walk is bit for bit that of a lone
   instance.
 
-Exit code 0 when every check passed. tests/test_memcheck.py runs the same checks.
+`pvpdw memcheck` exits 0 when every check passed; tests/test_memcheck.py runs the same checks.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import re
 import shutil
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 
@@ -39,6 +37,11 @@ class Check:
     seconds: float
     detail: str
     output: str = ""
+
+    def line(self) -> str:
+        """One line of the report, with the tail of the output when it failed."""
+        text = f"{'ok  ' if self.ok else 'FAIL'} {self.name:24s} {self.seconds:7.1f} s  {self.detail}"
+        return text if self.ok else text + "\n" + self.output[-4000:]
 
 
 def _run(name: str, cmd: list[str], env: dict | None = None, timeout: float = 600) -> Check:
@@ -114,21 +117,9 @@ def isolation_checks(threads: int = 8) -> list[Check]:
     return [_run("pair", [stress, "pair"]), _run(f"threads {threads}", [stress, "threads", str(threads)])]
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pvpdw_cosim.conformance.memcheck", description=__doc__.splitlines()[0])
-    p.add_argument("--cycles", type=int, default=1000)
-    p.add_argument("--threads", type=int, default=8)
-    p.add_argument("--skip-valgrind", action="store_true")
-    args = p.parse_args(argv)
-    checks = isolation_checks(args.threads) + asan_checks(args.cycles, args.threads) + [tsan_threads(args.threads)]
-    if not args.skip_valgrind:
-        checks.append(valgrind_cycles(args.cycles))
-    for c in checks:
-        print(f"{'ok  ' if c.ok else 'FAIL'} {c.name:24s} {c.seconds:7.1f} s  {c.detail}")
-        if not c.ok:
-            print(c.output[-4000:])
-    return 0 if all(c.ok for c in checks) else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def run_all(cycles: int = 1000, threads: int = 8, skip_valgrind: bool = False) -> list[Check]:
+    """All checks: isolation, AddressSanitizer, ThreadSanitizer and (unless skipped) valgrind."""
+    checks = isolation_checks(threads) + asan_checks(cycles, threads) + [tsan_threads(threads)]
+    if not skip_valgrind:
+        checks.append(valgrind_cycles(cycles))
+    return checks

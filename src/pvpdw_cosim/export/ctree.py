@@ -16,6 +16,7 @@ import subprocess
 from importlib import resources
 from pathlib import Path
 
+from pvpdw_cosim.errors import BuildError
 from pvpdw_cosim.fmu import build as fmu, codegen, description
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
@@ -60,7 +61,7 @@ library under binaries/<platform>/ (for example binaries/linux64/{lib}).
 """
 
 
-class ExportError(RuntimeError):
+class ExportError(BuildError):
     """The tree could not be written or built."""
 
 

@@ -20,16 +20,13 @@ import fmpy
 
 from pvpdw_cosim import __version__
 from pvpdw_cosim.fmu import codegen, description
+from pvpdw_cosim.errors import BuildError
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 # pvpdw_biped_all.c: the one file a source-FMU importer compiles (FMI layer + solver + model)
 LAYER_FILES = ("fmi2_biped.c", "cosim_solver.c", "cosim_solver.h", "pvpdw_biped_all.c", "CMakeLists.txt")
-
-
-class BuildError(RuntimeError):
-    """The FMU could not be built (missing tool, compiler error)."""
 
 
 def _package_files() -> list[Path]:

@@ -22,10 +22,12 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import params as parameters
+from pvpdw_cosim import params as parameters
 from . import stability
 from .collocation import Scheme, periodic_residual, step_model
-from .gait import (GaitNotFound, PeriodicGait, doubling_direction, find_gait, minimal_period,
+from pvpdw_cosim.errors import GaitNotFound, InputError
+
+from .gait import (PeriodicGait, doubling_direction, solve_from_simulation, minimal_period,
                    solve_gait)
 from pvpdw_cosim.progress import Progress
 
@@ -353,27 +355,26 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
     of twice the period (up to max_period) within the same range.
 
     The first gait is `start_gait` (its parameters are used; its value of `name` must be
-    `start`) or gait_at(period, overrides with name = start).
+    `start`) or solve_periodic_gait(period, overrides with name = start).
     """
-    parameters.parameter(name)
-    parameters.check(name, start)
-    parameters.check(name, stop)
+    parameters.convert(name, start)
+    parameters.convert(name, stop)
     if start == stop:
-        raise ValueError(f"{name}: --from and --to are equal ({start})")
+        raise InputError(f"{name}: --from and --to are equal ({start})")
     base = dict(overrides or {})
     base.pop(name, None)
     if start_gait is not None:
         p0 = start_gait.p
         if p0[parameters.index(name)] != start:
-            raise ValueError(f"start_gait has {name} = {p0[parameters.index(name)]}, not {start}")
-        names = parameters.parameter_names()
-        defaults = parameters.parameter_vector()
+            raise InputError(f"start_gait has {name} = {p0[parameters.index(name)]}, not {start}")
+        names = parameters.names()
+        defaults = parameters.vector()
         base = {n: float(v) for n, v, d in zip(names, p0, defaults) if v != d and n != name}
     else:
-        p0 = parameters.parameter_vector({**base, name: start})
-    bar = Progress(["continuation"], [1000], enabled=progress, interval=2.0)
+        p0 = parameters.vector({**base, name: start})
+    bar = Progress(["continuation"], [1000], enabled=progress, interval=2.0, unit="‰")
     try:
-        gait = start_gait or gait_at(period, {**base, name: start}, scheme=scheme, codegen=codegen)
+        gait = start_gait or solve_periodic_gait(period, {**base, name: start}, scheme=scheme, codegen=codegen)
         sys1 = branch_system(name, gait.k, scheme, codegen)
         first = first_point(sys1, gait, np.sign(stop - start))
         branches = [trace(sys1, p0, first, (start, stop), settings, 0, bar, "branch 0 ")]
@@ -442,7 +443,7 @@ def carry(gait: PeriodicGait, name: str, value: float, scheme: Scheme = Scheme()
     return solve_gait(gait.k, system.p_of(gait.p, value), last.z[:-1], scheme, codegen)
 
 
-def gait_at(k: int, overrides: Mapping[str, float] | None = None, *, scheme: Scheme = Scheme(),
+def solve_periodic_gait(k: int, overrides: Mapping[str, float] | None = None, *, scheme: Scheme = Scheme(),
             codegen: bool = False) -> PeriodicGait:
     """The k-period gait at the given parameters.
 
@@ -452,22 +453,22 @@ def gait_at(k: int, overrides: Mapping[str, float] | None = None, *, scheme: Sch
     to the given values one overridden parameter at a time.
     """
     overrides = dict(overrides or {})
-    p = parameters.parameter_vector(overrides)
+    p = parameters.vector(overrides)
     errors = []
     try:
-        return find_gait(k, p=p, scheme=scheme, codegen=codegen)
+        return solve_from_simulation(k, p=p, scheme=scheme, codegen=codegen)
     except GaitNotFound as err:
         errors.append(str(err))
     if k > 1:
         try:
-            half = gait_at(k // 2, overrides, scheme=scheme, codegen=codegen)
-            return find_gait(k, p=p, x_start=half.state_plus, scheme=scheme, codegen=codegen)
+            half = solve_periodic_gait(k // 2, overrides, scheme=scheme, codegen=codegen)
+            return solve_from_simulation(k, p=p, x_start=half.state_plus, scheme=scheme, codegen=codegen)
         except GaitNotFound as err:
             errors.append(f"from the {k // 2}-period gait: {err}")
-    defaults = parameters.parameter_vector()
+    defaults = parameters.vector()
     if not np.array_equal(p, defaults):
         try:
-            gait = find_gait(k, p=defaults, scheme=scheme, codegen=codegen)
+            gait = solve_from_simulation(k, p=defaults, scheme=scheme, codegen=codegen)
             for name, value in overrides.items():
                 gait = carry(gait, name, float(value), scheme, codegen)
             return gait

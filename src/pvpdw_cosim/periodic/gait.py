@@ -13,14 +13,12 @@ from pvpdw_cosim.model.variables import load
 
 from . import model_functions as mf, scipy_map, stability
 from .collocation import PeriodicBVP, Scheme, StepLayout, StepModel
-from .params import parameter_vector
+from pvpdw_cosim import params as parameters
+from pvpdw_cosim.cycle import cycle_values
+from pvpdw_cosim.errors import GaitNotFound, InputError
 
 # margins that must stay positive for a physical gait (located on a branch when they vanish)
 MARGINS = ("impulse_y", "liftoff_speed", "strike_rate", "theta_H")
-
-
-class GaitNotFound(RuntimeError):
-    """The BVP solver did not converge to a gait."""
 
 
 @lru_cache(maxsize=None)
@@ -141,16 +139,20 @@ class PeriodicGait:
     def period(self) -> float:
         return float(sum(s["T"] for s in self.steps))
 
+    @cached_property
+    def cycle(self) -> dict:
+        """Cycle values over the k steps (pvpdw_cosim.cycle)."""
+        return cycle_values(self.steps, parameters.as_dict(self.p))
+
     @property
     def cycle_v(self) -> float:
         """Total travel over total time."""
-        return float(sum(s["dX"] for s in self.steps) / self.period)
+        return float(self.cycle["cycle_v"])
 
     @property
     def cycle_SR(self) -> float:
         """Total absolute work over (M g total travel)."""
-        return float(sum(s["abs_work"] for s in self.steps)
-                     / (mf.total_mass_g(self.p) * sum(s["dX"] for s in self.steps)))
+        return float(self.cycle["cycle_SR"])
 
     @cached_property
     def sensitivities(self) -> list[stability.StepSensitivity]:
@@ -200,11 +202,6 @@ class PeriodicGait:
 
 
 # ---------------------------------------------------------------------------- guesses
-def default_start() -> np.ndarray:
-    """The table's start state (a post-impact state from which Table I walks)."""
-    return np.array([load()[n].start for n in load().names("state")[:mf.N_MECH]], float)
-
-
 def simulation_guess(k: int, p: np.ndarray, layout: StepLayout, x_start: np.ndarray | None = None,
                      n_steps: int | None = None, rtol: float = 1e-8) -> np.ndarray:
     """W from a short simulation: the k consecutive steps that come closest to closing.
@@ -213,7 +210,7 @@ def simulation_guess(k: int, p: np.ndarray, layout: StepLayout, x_start: np.ndar
     k/2-period gait (which also close after k steps) lose to a genuine k-period window.
     """
     n_steps = n_steps or 4 * k + 8
-    x = default_start() if x_start is None else np.asarray(x_start, float)
+    x = np.array(parameters.default_state()) if x_start is None else np.asarray(x_start, float)
     run = scipy_map.simulate(x, p, n_steps, rtol=rtol, atol=rtol)
     steps = run.steps
     if len(steps) < k + 1:
@@ -260,7 +257,7 @@ def minimal_period(gait: PeriodicGait, tol: float = 1e-7) -> int:
     return gait.k
 
 
-def find_gait(k: int = 1, params: Mapping[str, float] | None = None, *, p: np.ndarray | None = None,
+def solve_from_simulation(k: int = 1, params: Mapping[str, float] | None = None, *, p: np.ndarray | None = None,
               guess: np.ndarray | None = None, x_start: np.ndarray | None = None,
               scheme: Scheme = Scheme(), codegen: bool = False) -> PeriodicGait:
     """The k-period gait for the given parameters, from `guess` or a short simulation.
@@ -272,8 +269,8 @@ def find_gait(k: int = 1, params: Mapping[str, float] | None = None, *, p: np.nd
     guess, e.g. from continuation.switch_branch.
     """
     if k < 1:
-        raise ValueError(f"period must be a positive integer, got {k}")
-    p = parameter_vector(params) if p is None else np.asarray(p, float)
+        raise InputError(f"period must be a positive integer, got {k}")
+    p = parameters.vector(params) if p is None else np.asarray(p, float)
     layout = periodic_bvp(k, scheme, codegen).step.layout
     if guess is not None:
         return solve_gait(k, p, guess, scheme, codegen)

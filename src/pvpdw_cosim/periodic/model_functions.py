@@ -88,9 +88,3 @@ def descriptors(alpha_prev: float, alpha: float, T: float, work: float, abs_work
     out = functions()["descriptors"](alpha_prev=alpha_prev, alpha=alpha, T=T, work=work,
                                      abs_work=abs_work, p=p)
     return {k: float(out[k]) for k in ("dX", "v", "dE", "SR")}
-
-
-def total_mass_g(p: np.ndarray) -> float:
-    """M g, for the cycle specific resistance."""
-    P = dict(zip([v.name for v in load().model_parameters], p))
-    return (2 * P["m"] + P["m_T"]) * P["g"]

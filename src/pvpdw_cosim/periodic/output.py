@@ -28,14 +28,13 @@ def point_rows(analysis: Analysis) -> list[dict]:
     return rows
 
 
-def write(analysis: Analysis, out_dir: Path, sweep: Path | None = None) -> dict[str, Path]:
-    """Write points.csv, bifurcations.csv, continuation.json and bifurcation.png to out_dir."""
-    from pvpdw_cosim.plots.bifurcation import bifurcation_diagram
-
+def write(analysis: Analysis, out_dir: Path) -> dict[str, Path]:
+    """Write points.csv, bifurcations.csv and continuation.json to out_dir (the diagram is
+    pvpdw_cosim.plots.bifurcation's)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"points": out / "points.csv", "bifurcations": out / "bifurcations.csv",
-             "json": out / "continuation.json", "figure": out / "bifurcation.png"}
+             "json": out / "continuation.json"}
     with open(paths["points"], "w", newline="") as f:
         w = csv.DictWriter(f, POINT_COLUMNS)
         w.writeheader()
@@ -48,5 +47,4 @@ def write(analysis: Analysis, out_dir: Path, sweep: Path | None = None) -> dict[
                         "alpha": " ".join(f"{a:.10g}" for a in rec["alpha"]),
                         "multipliers": " ".join(f"{m[0]:.6g}{m[1]:+.6g}j" for m in rec["multipliers"])})
     paths["json"].write_text(json.dumps(analysis.to_dict(), indent=1))
-    bifurcation_diagram(analysis, paths["figure"], sweep)
     return paths

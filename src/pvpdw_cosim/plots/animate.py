@@ -4,27 +4,24 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Mapping
 
-import matplotlib
 import numpy as np
+from matplotlib.animation import PillowWriter
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.animation import PillowWriter  # noqa: E402
-
-from pvpdw_cosim.plots import stick  # noqa: E402
+from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.plots import stick, subplots
 
 
 def animate_gait(sim, params: Mapping[str, float] | None, path: str | Path, n_steps: int = 4,
-                 fps: float = 20, opts=None, window: float = 2.0, dpi: int = 72) -> Path:
-    """Find the steady gait for `params`, walk `n_steps` of it and write a GIF in real time."""
-    from pvpdw_cosim.plots.paper import FigureOptions, steady
+                 fps: float = 20, window: float = 2.0, dpi: int = 72, **gait_options) -> Path:
+    """Find the steady gait for `params`, walk `n_steps` of it and write a GIF in real time.
+    `gait_options` (transient, record, tol, period_tol) go to steady.find.walk_steady_gait."""
+    from pvpdw_cosim.steady.find import walk_steady_gait
     if n_steps < 1:
-        raise ValueError(f"need at least one step, got {n_steps}")
-    opts = opts or FigureOptions()
-    g, run = steady(sim, params, opts, n_steps=n_steps, dt=1.0 / fps)
+        raise InputError(f"need at least one step, got {n_steps}")
+    g, run = walk_steady_gait(sim, params, n_steps, 1.0 / fps, **gait_options)
     s, p = run.series, g.params
     n = len(s["time"])
-    fig, ax = plt.subplots(figsize=(6.0, 4.2), dpi=dpi)
+    fig, ax = subplots(figsize=(6.0, 4.2), dpi=dpi)
     top = 1.0 + max(p["l_T"], 0.0) + 0.15
     ax.set_ylim(-0.1, top)
     ax.set_xlim(s["x_hip"][0] - window / 2, s["x_hip"][0] + window / 2)
@@ -69,12 +66,11 @@ def animate_gait(sim, params: Mapping[str, float] | None, path: str | Path, n_st
         for i in range(n):
             frame(i)
             writer.grab_frame()
-    plt.close(fig)
     return path
 
 
 def _label(p: Mapping[str, float]) -> str:
-    from pvpdw_cosim.steady.gait import table_params
+    from pvpdw_cosim.params import table_params
     base = table_params()
     diff = [f"{k} = {v:g}" for k, v in p.items() if v != base.get(k)]
     return ", ".join(diff) if diff else "Table I"

@@ -4,13 +4,10 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-import matplotlib
+from pvpdw_cosim.plots import subplots
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from pvpdw_cosim.periodic.continuation import Analysis, Branch  # noqa: E402
+from pvpdw_cosim.periodic.continuation import Analysis, Branch
 
 MARKERS = {"PD": ("o", "red"), "fold": ("s", "black"), "NS": ("D", "magenta"),
            "invalid": ("x", "black")}
@@ -21,7 +18,7 @@ def read_sweep(path: Path) -> tuple[np.ndarray, np.ndarray]:
     (`pvpdw sweep`: NAME.jsonl or NAME.meta.json) or a CSV with columns param, alpha."""
     path = Path(path)
     if path.name.endswith((".jsonl", ".meta.json")):
-        from pvpdw_cosim.steady.sweep import read_records
+        from pvpdw_cosim.records import read_records
         data = path.with_name(path.name.removesuffix(".meta.json") + ".jsonl") \
             if path.name.endswith(".meta.json") else path
         pairs = [(r["value"], a) for r in read_records(data) if not r["fell"]
@@ -55,7 +52,7 @@ def _series(branch: Branch, key: str) -> np.ndarray:
 
 def bifurcation_diagram(analysis: Analysis, path: Path, sweep: Path | None = None) -> Path:
     """Write the diagram (PNG) to path: stable branches solid, unstable dashed, points marked."""
-    fig, axes = plt.subplots(3, 1, figsize=(7, 9), sharex=True)
+    fig, axes = subplots(3, 1, figsize=(7, 9), sharex=True)
     colors = {}
     for br in analysis.branches:
         if len(br.points) < 2:
@@ -98,5 +95,4 @@ def bifurcation_diagram(analysis: Analysis, path: Path, sweep: Path | None = Non
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
-    plt.close(fig)
     return path

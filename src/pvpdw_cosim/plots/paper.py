@@ -14,25 +14,22 @@ Under this project's heel-strike model the Table I gait settles on a 2-period ga
 """
 from __future__ import annotations
 
-import csv
 import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from pvpdw_cosim.plots import stick  # noqa: E402
-from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL,  # noqa: E402
-                                      SIM_TOL, Gait, find_gait)
-from pvpdw_cosim.steady.sweep import (SweepSpec, doubling_bracket, fall_value,  # noqa: E402
-                                       find_sweeps, first_doubling, load_sweep, paths, rows,
-                                       run_sweeps)
+from pvpdw_cosim.plots import stick, subplots
+from pvpdw_cosim.records import find_sweeps, load_sweep, rows, write_csv
+from pvpdw_cosim.steady.analysis import doubling_bracket, fall_value, first_doubling
+from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL,
+                                      SIM_TOL, Gait)
+from pvpdw_cosim.steady.find import walk_steady_gait
+from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweeps
 
 DPI = 110
 
@@ -54,43 +51,14 @@ class FigureOptions:
 # ---------------------------------------------------------------------------- helpers
 def _save(fig, path: Path) -> Path:
     fig.savefig(path, dpi=DPI)
-    plt.close(fig)
     return path
-
-
-def write_csv(path: Path, header: Sequence[str], data: Iterable[Sequence]) -> Path:
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        for row in data:
-            w.writerow([f"{x:.10g}" if isinstance(x, float) else x for x in row])
-    return path
-
-
-def read_csv(path: str | Path) -> dict[str, np.ndarray]:
-    with open(path) as f:
-        r = list(csv.reader(f))
-    cols = list(zip(*r[1:])) if len(r) > 1 else [()] * len(r[0])
-    out = {}
-    for name, col in zip(r[0], cols):
-        try:
-            out[name] = np.array([float(x) if x != "" else np.nan for x in col])
-        except ValueError:
-            out[name] = np.array(col)
-    return out
 
 
 def steady(sim, params: Mapping[str, float] | None, opts: FigureOptions, n_steps: int,
            dt: float = 0.005):
     """(gait, run): the steady gait for `params` and `n_steps` of it with a time series."""
-    g = find_gait(sim, params, transient=opts.transient, record=opts.record,
-                  max_transient=3000, tol=opts.tol, period_tol=opts.period_tol)
-    if g.fell:
-        raise RuntimeError(f"no steady gait for {params}: {g.reason}")
-    run = sim.run(n_steps=n_steps, state=g.state, params=g.params, tol=opts.tol, series_dt=dt)
-    if run.fell:
-        raise RuntimeError(f"the steady gait for {params} fell: {run.reason}")
-    return g, run
+    return walk_steady_gait(sim, params, n_steps, dt, opts.transient, opts.record, opts.tol,
+                            opts.period_tol)
 
 
 def _period_name(g: Gait) -> str:
@@ -108,7 +76,7 @@ def fig4(sim, out: Path, opts: FigureOptions) -> Path:
     s = run.series
     t = s["time"]
     dth3 = 0.5 * (s["dtheta1"] + s["dtheta2"])
-    fig, ax = plt.subplots(5, 1, figsize=(8, 11), sharex=True)
+    fig, ax = subplots(5, 1, figsize=(8, 11), sharex=True)
     ax[0].plot(t, s["theta1"], label=r"$\theta_1$ (stance leg)")
     ax[0].plot(t, s["theta2"], label=r"$\theta_2$ (swing leg)")
     ax[0].plot(t, s["theta3"], label=r"$\theta_3$ (torso)", color="k")
@@ -158,8 +126,8 @@ def fig5(sim, out: Path, opts: FigureOptions, every: float = 0.15) -> Path:
     p = g.params
     stride = max(1, int(round(every / 0.01)))
     idx = list(range(0, len(s["time"]), stride))
-    fig, ax = plt.subplots(figsize=(8.6, 6.6))
-    cmap = plt.get_cmap("viridis")
+    fig, ax = subplots(figsize=(8.6, 6.6))
+    cmap = matplotlib.colormaps["viridis"]
     for i in idx:
         frac = s["time"][i] / s["time"][-1]
         ps = stick.pose(s["x_hip"][i], s["y_hip"][i], s["theta1"][i], s["theta2"][i],
@@ -201,7 +169,7 @@ def attractor_rows(records: Sequence[dict]) -> list[dict]:
 
 
 def fig6(sweeps: Mapping[float, tuple[dict, list[dict]]], out: Path) -> Path:
-    fig, axes = plt.subplots(3, 2, figsize=(11, 10), sharex=True)
+    fig, axes = subplots(3, 2, figsize=(11, 10), sharex=True)
     table = []
     for c, (R, (meta, recs)) in enumerate(sorted(sweeps.items())):
         data = attractor_rows(recs)
@@ -246,7 +214,7 @@ def two_period_gait(sim, opts: FigureOptions, params: Mapping[str, float] | None
 def fig7(sim, out: Path, opts: FigureOptions) -> Path:
     g, run = two_period_gait(sim, opts)
     s, p = run.series, g.params
-    fig, ax = plt.subplots(figsize=(11.5, 6.6))
+    fig, ax = subplots(figsize=(11.5, 6.6))
     ax.plot(s["x_hip"], s["y_hip"], color="0.4", lw=0.8, ls=":", label="hip path")
     # postures at the heel strikes: the first sample (at a strike), then the first sample
     # after each strike (within one sampling interval, 0.01 s)
@@ -329,7 +297,7 @@ def fig_enlarged(sweep: tuple[dict, list[dict]], key: str, out: Path, number: in
     ylabel = {"v": "walking speed [m/s]", "SR": "specific resistance [-]"}[key]
     what = {"v": "walking speed", "SR": "specific resistance"}[key]
     mean = {"v": "cycle mean: travel / time", "SR": "cycle mean: work / (M g travel)"}[key]
-    fig, ax = plt.subplots(figsize=(9, 5.4))
+    fig, ax = subplots(figsize=(9, 5.4))
     period_bands(ax, walked)
     ax.plot([d["value"] for d in data], [d[key] for d in data], ".", ms=3, color="0.3",
             label="every recorded step")
@@ -468,7 +436,9 @@ def make_figures(out: str | Path, which: Sequence[str] = ("fig4", "fig5", "fig6"
                     from pvpdw_cosim.plots.animate import animate_gait
                     # one 2-step cycle of the Table I gait, small enough to commit (~200 kB)
                     written.append(animate_gait(sim, None, out / "walk.gif", n_steps=2, fps=12,
-                                                opts=opts, dpi=60))
+                                                dpi=60, transient=opts.transient,
+                                                record=opts.record, tol=opts.tol,
+                                                period_tol=opts.period_tol))
                 else:
                     written.append(globals()[name](sim, out, opts))
     order = {"fig4": 0, "fig5": 1, "fig6": 2, "fig7": 3, "fig8": 4, "fig9": 5, "walk": 6}

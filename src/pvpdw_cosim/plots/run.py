@@ -3,12 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+from pvpdw_cosim.plots import subplots
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from pvpdw_cosim.simulate import Run  # noqa: E402
+from pvpdw_cosim.simulate import Run
 
 
 def plot_run(run: Run, path: str | Path, title: str = "") -> Path:
@@ -17,7 +14,7 @@ def plot_run(run: Run, path: str | Path, title: str = "") -> Path:
         raise ValueError("the run has no time series; simulate with series_dt")
     s = run.series
     t = s["time"]
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig, axes = subplots(3, 1, figsize=(9, 8), sharex=True)
     for name, label in (("theta1", r"$\theta_1$ stance"), ("theta2", r"$\theta_2$ swing"),
                         ("theta3", r"$\theta_3$ torso")):
         axes[0].plot(t, s[name], label=label)
@@ -37,5 +34,4 @@ def plot_run(run: Run, path: str | Path, title: str = "") -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -11,7 +11,7 @@ holds to full precision, so a resumed sweep writes the same lines as an uninterr
 (apart from the timing field `elapsed_s`).
 
 The first value starts from `SweepSpec.state`, or from the table's start state, approached by
-continuation from Table I when that falls (`gait.find_gait`). A fall is recorded and ends the
+continuation from Table I when that falls (`steady.gait.find_steady_gait`). A fall is recorded and ends the
 sweep unless `on_fall = "continue"`, in which case the next value starts again from the last
 state that walked.
 
@@ -23,23 +23,22 @@ import json
 import math
 import multiprocessing as mp
 import os
-import platform
 import queue as queue_mod
 import sys
 import time
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
-from importlib import metadata
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
+from pvpdw_cosim.params import robot
+from pvpdw_cosim.steady.find import find_steady_gait
 from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
-                                      Gait, find_gait, full_params, settle)
+                                     Gait, settle)
 from pvpdw_cosim.progress import Progress
+from pvpdw_cosim.records import (FORMAT, columns, read_records, versions, fmu_info)
 from pvpdw_cosim.model.variables import load
 
-FORMAT = "pvpdw-sweep/1"
-TIMING_FIELDS = ("elapsed_s", "created")
 
 
 def _fmt(x: float) -> str:
@@ -95,7 +94,7 @@ class SweepSpec:
                                        or not all(math.isfinite(s) for s in self.state)):
             raise ValueError(f"the start state needs 4 finite numbers, got {self.state}")
         for v in (self.values()[0], self.values()[-1]):  # ranges are checked at both ends
-            full_params(self.params_at(v))
+            robot(self.params_at(v))
 
     def values(self) -> list[float]:
         n = int(math.floor(abs(self.stop - self.start) / self.step + 1e-9))
@@ -133,66 +132,12 @@ def paths(out_dir: str | Path, spec: SweepSpec) -> tuple[Path, Path]:
     return out / f"{spec.name}.meta.json", out / f"{spec.name}.jsonl"
 
 
-def versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for pkg in ("pvpdw-cosim", "fmpy", "numpy", "casadi", "matplotlib"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
-
-
-def fmu_info(fmu_path: str | Path) -> dict:
-    import fmpy
-    md = fmpy.read_model_description(str(fmu_path))
-    return {"guid": md.guid, "model": md.modelName, "fmi_version": md.fmiVersion}
-
-
 def make_meta(spec: SweepSpec, fmu_path: str | Path) -> dict:
     values = spec.values()
     return {"format": FORMAT, "name": spec.name, "spec": spec.to_dict(),
-            "params": full_params(spec.params_at(values[0])), "n_values": len(values),
+            "params": robot(spec.params_at(values[0])), "n_values": len(values),
             "fmu": fmu_info(fmu_path), "versions": versions(),
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-
-
-def read_records(data_path: str | Path, repair: bool = False) -> list[dict]:
-    """The complete lines of a sweep file; with `repair`, cut a partly written last line."""
-    data_path = Path(data_path)
-    if not data_path.exists():
-        return []
-    raw = data_path.read_bytes()
-    records, good = [], 0
-    for line in raw.splitlines(keepends=True):
-        if not line.endswith(b"\n"):
-            break
-        try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError:
-            break
-        good += len(line)
-    if good != len(raw):
-        if not repair:
-            raise ValueError(f"{data_path}: line {len(records) + 1} is incomplete "
-                             "(an interrupted sweep; resume it)")
-        with open(data_path, "r+b") as f:
-            f.truncate(good)
-    return records
-
-
-def load_sweep(meta_path: str | Path) -> tuple[dict, list[dict]]:
-    """(metadata, records) of a sweep, from its .meta.json (the .jsonl sits next to it)."""
-    meta_path = Path(meta_path)
-    meta = json.loads(meta_path.read_text())
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{meta_path} is not a sweep file of format {FORMAT}")
-    data = meta_path.with_name(meta_path.name.removesuffix(".meta.json") + ".jsonl")
-    return meta, read_records(data)
-
-
-def find_sweeps(sweep_dir: str | Path) -> list[tuple[dict, list[dict]]]:
-    return [load_sweep(p) for p in sorted(Path(sweep_dir).glob("*.meta.json"))]
 
 
 def prepare(spec: SweepSpec, out_dir: str | Path, fmu_path: str | Path, resume: bool) -> int:
@@ -239,18 +184,6 @@ def make_record(i: int, value: float, g: Gait, elapsed: float) -> dict:
             "elapsed_s": round(elapsed, 4)}
 
 
-def columns(steps: Sequence[Mapping]) -> dict[str, list]:
-    """Per-step records as columns: {key: [value of step 1, step 2, ...]}."""
-    keys = list(steps[0]) if steps else []
-    return {k: [list(s[k]) if isinstance(s[k], tuple) else s[k] for s in steps] for k in keys}
-
-
-def rows(cols: Mapping[str, Sequence]) -> list[dict]:
-    """The inverse of `columns`."""
-    n = len(next(iter(cols.values()), []))
-    return [{k: cols[k][j] for k in cols} for j in range(n)]
-
-
 def is_finished(spec: SweepSpec, records: Sequence[dict]) -> bool:
     if len(records) >= len(spec.values()):
         return True
@@ -281,7 +214,7 @@ def continue_sweep(spec: SweepSpec, out_dir: str | Path, sim, report: Report | N
             t0 = time.perf_counter()
             params = spec.params_at(values[i])
             if state is None:
-                g = find_gait(sim, params, spec.state, spec.transient, spec.record,
+                g = find_steady_gait(sim, params, spec.state, spec.transient, spec.record,
                               approach="auto" if spec.state is None else "never",
                               tol=spec.tol, period_tol=spec.period_tol)
             else:
@@ -310,59 +243,6 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, resume: bool = False, sim=No
     finally:
         if own:
             sim.close()
-
-
-# ---------------------------------------------------------------------------- summaries
-def _period_text(p: int | None) -> str:
-    return "aperiodic" if p is None else f"period {p}"
-
-
-def transitions(records: Sequence[dict]) -> list[tuple[float, str]]:
-    """(value, what starts there): each change of period along the sweep, and falls."""
-    out: list[tuple[float, str]] = []
-    last = object()
-    for r in records:
-        what = "fell" if r["fell"] else _period_text(r["period"])
-        if what != last:
-            out.append((r["value"], what))
-            last = what
-    return out
-
-
-def first_doubling(records: Sequence[dict]) -> float | None:
-    """The first value with a period above 1 after a 1-period gait (None if there is none)."""
-    seen_one = False
-    for r in records:
-        if r["fell"]:
-            continue
-        if r["period"] == 1:
-            seen_one = True
-        elif seen_one and r["period"] is not None and r["period"] >= 2:
-            return r["value"]
-    return None
-
-
-def doubling_bracket(records: Sequence[dict]) -> tuple[float | None, float | None]:
-    """(last 1-period value, first value with a period >= 2 after it): the first doubling
-    lies between them; values in between did not settle (see gait.detect_period)."""
-    last_one = None
-    for r in records:
-        if r["fell"]:
-            continue
-        if r["period"] == 1:
-            last_one = r["value"]
-        elif last_one is not None and r["period"] is not None and r["period"] >= 2:
-            return last_one, r["value"]
-    return last_one, None
-
-
-def fall_value(records: Sequence[dict]) -> float | None:
-    return next((r["value"] for r in records if r["fell"]), None)
-
-
-def summary(spec: SweepSpec, records: Sequence[dict]) -> str:
-    parts = [f"{_fmt(v)}: {w}" for v, w in transitions(records)]
-    return f"{spec.name}: {len(records)} values; " + ("; ".join(parts) or "nothing done")
 
 
 # ---------------------------------------------------------------------------- parallel

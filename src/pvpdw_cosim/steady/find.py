@@ -1,0 +1,80 @@
+"""The steady gait for a parameter set, by simulation: from the table's start state, or by
+walking there from Table I when that falls (`steady.approach`), extended until a period shows.
+"""
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+from pvpdw_cosim.errors import GaitNotFound
+from pvpdw_cosim.params import robot, table_params
+from pvpdw_cosim.simulate import Run, Simulator
+from pvpdw_cosim.steady.approach import approach as walk_there
+from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
+                                     Gait, settle)
+
+
+def _changed(p: Mapping[str, float]) -> str:
+    base = table_params()
+    diff = [f"{k} = {v:g}" for k, v in p.items() if k in base and v != base[k]]
+    return ", ".join(diff) or "Table I"
+
+
+def find_steady_gait(sim: Simulator, params: Mapping[str, float] | None = None,
+              state: Sequence[float] | None = None, transient: int = DEFAULT_TRANSIENT,
+              record: int = DEFAULT_RECORD, max_transient: int | None = None,
+              approach: str = "auto", approach_steps: int | None = None,
+              tol: float = SIM_TOL, period_tol: float = PERIOD_TOL) -> Gait:
+    """The steady gait for `params`, by simulation.
+
+    Starts from `state` (default: the table's start state, which walks for Table I). With
+    approach = "auto" a fall from the table's start state is retried by a continuation from
+    Table I (`steady.approach`); "always" goes by continuation directly, "never" reports the
+    fall. When the recorded steps show no period yet, the run is extended in chunks of
+    `transient` steps until they do or `max_transient` steps have been simulated.
+    """
+    if approach not in ("auto", "always", "never"):
+        raise ValueError(f"approach must be auto, always or never, got {approach!r}")
+    target = robot(params)
+    notes: list[str] = []
+    g = None
+    if approach != "always":
+        g = settle(sim, target, state, transient, record, tol, period_tol)
+    if approach == "always" or (g.fell and approach == "auto" and state is None
+                                and target != table_params()):
+        if g is not None:
+            notes.append(f"from the table's start state the biped fell: {g.reason}")
+        g = walk_there(sim, target, approach_steps, transient, record, tol, period_tol)
+        notes.append(f"approached {_changed(target)} by continuation from Table I in "
+                     f"{len(g.approach)} parameter steps of {transient + record} walking "
+                     f"steps each, carrying the post-impact state")
+        if g.fell:
+            notes.append(f"the continuation fell at {_changed(g.params)}")
+            g.params = target
+    total = g.n_steps
+    chunk = max(transient, record)
+    while (not g.fell and g.period is None and max_transient is not None
+           and total - record < max_transient):
+        more = settle(sim, g.params, g.state, chunk - record, record, tol, period_tol)
+        more.approach = g.approach
+        g, total = more, total + more.n_steps
+    if total != g.n_steps:
+        notes.append(f"the period needed {total - record} transient steps")
+    g.n_steps = total
+    g.notes = notes
+    return g
+
+
+def walk_steady_gait(sim: Simulator, params: Mapping[str, float] | None, n_steps: int,
+                     dt: float = 0.005, transient: int = DEFAULT_TRANSIENT,
+                     record: int = DEFAULT_RECORD, tol: float = SIM_TOL,
+                     period_tol: float = PERIOD_TOL) -> tuple[Gait, Run]:
+    """(gait, run): the steady gait for `params` and `n_steps` of it with a time series every
+    `dt` (for figures and animations). GaitNotFound when the biped falls."""
+    g = find_steady_gait(sim, params, transient=transient, record=record, max_transient=3000,
+                         tol=tol, period_tol=period_tol)
+    if g.fell:
+        raise GaitNotFound(f"no steady gait for {params}: {g.reason}")
+    run = sim.run(n_steps=n_steps, state=g.state, params=g.params, tol=tol, series_dt=dt)
+    if run.fell:
+        raise GaitNotFound(f"the steady gait for {params} fell: {run.reason}")
+    return g, run
