@@ -55,7 +55,7 @@ class Params:
         return 2 * self.m + self.m_T
 
     @classmethod
-    def of(cls, p: SX, table: Table | None = None) -> "Params":
+    def of(cls, p: SX, table: Table | None = None) -> Params:
         names = [v.name for v in (table or load()).model_parameters]
         return cls(**{n: p[i] for i, n in enumerate(names)})
 
@@ -321,8 +321,9 @@ def functions(prefix: str = "") -> dict[str, ca.Function]:
     return {
         "ode": ca.Function(prefix + "ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
         # d(xdot; y)/d(x; u): directional derivatives of derivatives and outputs
-        "jacobian": ca.Function(prefix + "jacobian", [x, u, p, x_foot], [ca.densify(ca.jacobian(ca.vertcat(xdot, y), xu))],
-                           ["x", "u", "p", "x_foot"], ["J"]),
+        "jacobian": ca.Function(prefix + "jacobian", [x, u, p, x_foot],
+                                [ca.densify(ca.jacobian(ca.vertcat(xdot, y), xu))],
+                                ["x", "u", "p", "x_foot"], ["J"]),
         "outputs": ca.Function(prefix + "outputs", [x, u, p, x_foot], [y], ["x", "u", "p", "x_foot"], ["y"]),
         "indicators": ca.Function(prefix + "indicators", [x, p],
                                   [ca.vertcat(heel_strike_indicator(q), fall_indicator(q, P))],

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 TABLE_PATH = Path(__file__).with_name("variables.toml")
@@ -97,7 +97,7 @@ class Table:
             raise KeyError(f"unknown variable {name!r}; known: {', '.join(self.by_name)}") from None
 
 
-@lru_cache(maxsize=None)
+@cache
 def load(path: str | Path = TABLE_PATH) -> Table:
     """Parse the table and assign value references (one counter per FMI type)."""
     with open(path, "rb") as f:

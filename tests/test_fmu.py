@@ -22,6 +22,7 @@ def impact_times(result) -> np.ndarray:
 def test_model_description_is_valid(fmu_path):
     import subprocess
     import sys
+
     from fmpy.validation import validate_fmu
     assert validate_fmu(str(fmu_path)) == []
     out = subprocess.run([sys.executable, "-c", "import sys; from fmpy.cli import main; sys.exit(main())",
@@ -32,9 +33,10 @@ def test_model_description_is_valid(fmu_path):
     assert md.modelExchange.providesDirectionalDerivative
     assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
     names = {v.name for v in md.modelVariables}
-    for n in "m m_T a b l_T I I_T R psi phi g theta1 theta2 dtheta1 dtheta2 u1_ext u2_ext pvpdw_on " \
-             "theta3 thetaH u1 u2 E power x_hip y_hip step_count alpha_last T_last dX_last dE_last " \
-             "SR_last impulse_y_last".split():
+    for n in ["m", "m_T", "a", "b", "l_T", "I", "I_T", "R", "psi", "phi", "g", "theta1", "theta2",
+              "dtheta1", "dtheta2", "u1_ext", "u2_ext", "pvpdw_on", "theta3", "thetaH", "u1", "u2", "E",
+              "power", "x_hip", "y_hip", "step_count", "alpha_last", "T_last", "dX_last", "dE_last",
+              "SR_last", "impulse_y_last"]:
         assert n in names, n
     assert len(md.derivatives) == 6
 
@@ -327,6 +329,7 @@ def test_late_swing_scuffing_crossing_is_not_a_heel_strike(fmu_path, sim, p_defa
     indicator min(theta1 + theta2, theta_H) touches zero there (foot scuffing). CS and ME must
     ignore it and agree with an independent event search (scipy, theta1 + theta2 rising)."""
     from scipy.integrate import solve_ivp
+
     from pvpdw_cosim.model import biped
     start = (-0.25, 0.25, 0.8, 0.4)
     ode, ind = biped.functions()["ode"], biped.functions()["indicators"]

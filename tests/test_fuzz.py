@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+
 import pytest
 from fmpy.validation import validate_fmu
 

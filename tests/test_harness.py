@@ -186,7 +186,8 @@ def test_resume_repairs_a_torn_line_and_checks_the_metadata(tmp_path, sim):
     with pytest.raises(ValueError, match="differs"):
         run_sweep(other, tmp_path / "t", resume=True, sim=sim)
     resumed = run_sweep(spec, tmp_path / "t", resume=True, sim=sim)
-    strip = lambda recs: [{k: v for k, v in r.items() if k != "elapsed_s"} for r in recs]
+    def strip(recs):
+        return [{k: v for k, v in r.items() if k != "elapsed_s"} for r in recs]
     assert strip(resumed) == strip(whole)
 
 
@@ -195,7 +196,8 @@ def test_parallel_sweeps_equal_serial_ones(tmp_path):
              for R in (0.3, 0.4)]
     par = run_sweeps(specs, tmp_path / "p", jobs=2, progress=False)
     ser = run_sweeps(specs, tmp_path / "s", jobs=1, progress=False)
-    strip = lambda recs: [{k: v for k, v in r.items() if k != "elapsed_s"} for r in recs]
+    def strip(recs):
+        return [{k: v for k, v in r.items() if k != "elapsed_s"} for r in recs]
     assert [strip(r) for r in par] == [strip(r) for r in ser]
     assert par[0][0]["cycle_v"] != par[1][0]["cycle_v"]   # R matters: two different sweeps
 

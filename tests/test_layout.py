@@ -159,7 +159,7 @@ def test_cli_defaults_agree_with_the_features():
         (gait.DEFAULT_TRANSIENT, gait.DEFAULT_RECORD, gait.SIM_TOL)
     assert cli_steady.PERIOD_TOL == period.PERIOD_TOL
     s = Scheme()
-    assert (cli_periodic.ELEMENTS, cli_periodic.DEGREE, cli_periodic.POINTS) == (s.elements, s.degree, s.points)
+    assert (s.elements, s.degree, s.points) == (cli_periodic.ELEMENTS, cli_periodic.DEGREE, cli_periodic.POINTS)
     assert tuple(cli_bench.ROWS) == tuple(ALL_ROWS)
 
 

@@ -151,6 +151,6 @@ def test_reference_gait_from_model_alone(table, p_default, fns, reference):
     dX, v, dE, SR = (float(v) for v in fns["descriptors"](REFERENCE["alpha"], xT[0], REFERENCE["T"],
                                                           xT[4], xT[5], p_default))
     assert dX == pytest.approx(REFERENCE["dX"], abs=1e-9)
-    assert SR == pytest.approx(REFERENCE["SR"], abs=1e-9)
+    assert pytest.approx(REFERENCE["SR"], abs=1e-9) == SR
     M, g, phi = 20.0, 9.81, 0.01
     assert dE == pytest.approx(M * g * np.tan(phi) * dX, rel=1e-8)  # Eq. 21

@@ -13,10 +13,12 @@ import sys
 import numpy as np
 import pytest
 
-from pvpdw_cosim.cli import main as pvpdw_main
-from pvpdw_cosim.periodic import continuation, gait, model_functions as model, scipy_map as simulation, stability
-from pvpdw_cosim.periodic.collocation import Scheme
 from pvpdw_cosim import params
+from pvpdw_cosim.cli import main as pvpdw_main
+from pvpdw_cosim.periodic import continuation, gait, stability
+from pvpdw_cosim.periodic import model_functions as model
+from pvpdw_cosim.periodic import scipy_map as simulation
+from pvpdw_cosim.periodic.collocation import Scheme
 
 # a post-impact state away from the Table I gait: the cold guess must not start on it
 COLD_START = np.array([-0.3, 0.3, 0.8, 0.8])
@@ -55,7 +57,8 @@ def test_restored_energy_is_eq21(one_period, two_period):
     p = params.vector()
     for g in (one_period, two_period):
         for s in g.steps:
-            assert s["dE"] == pytest.approx(params.total_mass(params.as_dict(p)) * p[params.index('g')] * np.tan(0.01) * s["dX"], abs=1e-10)
+            Mg = params.total_mass(params.as_dict(p)) * p[params.index("g")]
+            assert s["dE"] == pytest.approx(Mg * np.tan(0.01) * s["dX"], abs=1e-10)
             assert s["SR"] >= np.tan(0.01)
 
 

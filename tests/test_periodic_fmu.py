@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pvpdw_cosim.periodic import gait, model_functions as model, stability
+from pvpdw_cosim.periodic import gait, stability
+from pvpdw_cosim.periodic import model_functions as model
 
 
 @pytest.fixture(scope="module")

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweep
-from pvpdw_cosim.plots.bifurcation import read_sweep
 from pvpdw_cosim.periodic.gait import solve_from_simulation
+from pvpdw_cosim.plots.bifurcation import read_sweep
+from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweep
 
 
 def test_sweep_file_overlays_and_matches_the_collocation_gaits(tmp_path, sim):

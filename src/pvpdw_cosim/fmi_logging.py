@@ -9,12 +9,18 @@ long as the module and routes each message by the callbacks' componentEnvironmen
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from ctypes import byref
-from typing import Callable
 
 from fmpy.fmi1 import printLogMessage
-from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+from fmpy.fmi2 import (
+    calloc,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    free,
+)
 from fmpy.logging import addLoggerProxy
 
 Sink = Callable[[int, str, str], None]   # (status, category, message)

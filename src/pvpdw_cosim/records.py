@@ -10,9 +10,9 @@ from __future__ import annotations
 import csv
 import json
 import platform
+from collections.abc import Iterable, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 

@@ -7,20 +7,19 @@ from __future__ import annotations
 
 import math
 import shutil
+from collections.abc import Iterable, Mapping, Sequence
 from ctypes import byref
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
 
 import fmpy
 import numpy as np
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2Discard, fmi2Integer, fmi2Real, fmi2True,
-                       fmi2ValueReference, fmi2Warning)
+from fmpy.fmi2 import FMU2Slave, fmi2Discard, fmi2Integer, fmi2Real, fmi2True, fmi2ValueReference, fmi2Warning
 
+from pvpdw_cosim import params as parameters
 from pvpdw_cosim.fmi_logging import make_callbacks, release
 from pvpdw_cosim.fmu.build import ensure_fmu
-from pvpdw_cosim import params as parameters
 from pvpdw_cosim.params import STATES, default_state
 
 # per-step record: key -> FMU output it is read from
@@ -94,7 +93,7 @@ class Simulator:
             self.fmu = None
             shutil.rmtree(self._unzip, ignore_errors=True)
 
-    def __enter__(self) -> "Simulator":
+    def __enter__(self) -> Simulator:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -35,10 +35,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from ctypes import byref, c_double, c_int, c_uint, c_void_p
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -308,7 +308,7 @@ class Sizes:
     periodic_repeats: int = 3
 
     @classmethod
-    def quick(cls) -> "Sizes":
+    def quick(cls) -> Sizes:
         return cls(repeats=1, fmu_steps=5, c_steps=5, scipy_steps=2, scipy_repeats=1, cvodes_calls=1,
                    lt_start=0.28, lt_stop=0.31, transient=3, recorded=2, sweep_repeats=1,
                    branch_points=3, periodic_repeats=1)
@@ -650,9 +650,10 @@ def row_scipy(ctx: Context, kind: str) -> Row:
 def row_cvodes(ctx: Context, method: str = "bdf") -> Row:
     """casadi.integrator('cvodes') on biped's ode over [0, T] of the 1-period gait."""
     import casadi as ca
+
     from pvpdw_cosim.model import biped
-    from pvpdw_cosim.simulate import default_state
     from pvpdw_cosim.model.variables import load
+    from pvpdw_cosim.simulate import default_state
     x, u, p, _ = biped.symbols()
     xdot = biped.stance_rhs(x, u, _)
     T = float(ctx.results.get("fmu_first", {}).get("T", 1.2740655428))
@@ -695,7 +696,7 @@ class CountingSim:
         self.sim, self.total, self.runs = sim, 0, 0
         self.available = fmu_counters(sim) is not None
 
-    def __enter__(self) -> "CountingSim":
+    def __enter__(self) -> CountingSim:
         sim = self.sim
         if not self.available:
             return self
@@ -766,7 +767,7 @@ def row_sweep_one(ctx: Context, tol: float | None = None) -> Row:
     stop = s.lt_stop
     default_tol = _harness_tol(sweep)
     times, cpu, n_rhs, records = [], [], None, []
-    for rep in range(s.sweep_repeats):
+    for _rep in range(s.sweep_repeats):
         with tempfile.TemporaryDirectory() as out, CountingSim(sim) as counter:
             t0, c0 = time.perf_counter(), time.process_time()
             if sweep is not None:
@@ -852,7 +853,8 @@ def row_sweep_two(ctx: Context) -> Row:
 def _periodic():
     """The periodic package's modules, if they have the API this benchmark uses."""
     try:
-        from pvpdw_cosim.periodic import continuation, gait, model_functions as model
+        from pvpdw_cosim.periodic import continuation, gait
+        from pvpdw_cosim.periodic import model_functions as model
     except ImportError:
         return None
     need = {gait: ("solve_from_simulation", "periodic_bvp"),
@@ -1069,7 +1071,8 @@ def machine() -> dict[str, str]:
         load = " ".join(f"{x:.2f}" for x in os.getloadavg())
     except OSError:
         load = "n/a"
-    return {"nproc": str(os.cpu_count()), "cpu": cpu, "load average (1/5/15 min, at the end)": load, "os": platform.platform(),
+    return {"nproc": str(os.cpu_count()), "cpu": cpu, "load average (1/5/15 min, at the end)": load,
+            "os": platform.platform(),
             "python": platform.python_version(), "casadi": casadi.__version__,
             "fmpy": fmpy.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
             "cc": cc_version}

@@ -48,8 +48,8 @@ def run_periodic(args: argparse.Namespace) -> int:
     x = out["state_plus"]
     print(f"{k}-period gait ({', '.join(f'{n}={v:g}' for n, v in overrides.items()) or 'defaults'})"
           f", {out['solver']['solver']} in {out['seconds']:.2f} s")
-    print("state just after impact: theta1 = %.10f, theta2 = %.10f rad, dtheta1 = %.10f, "
-          "dtheta2 = %.10f rad/s" % tuple(x))
+    print("state just after impact: theta1 = {:.10f}, theta2 = {:.10f} rad, dtheta1 = {:.10f}, "
+          "dtheta2 = {:.10f} rad/s".format(*tuple(x)))
     print(f"{'step':>4} {'alpha':>13} {'T':>13} {'dX':>13} {'v':>13} {'dE':>13} {'SR':>13}")
     for j, s in enumerate(out["steps"]):
         print(f"{j:>4} " + " ".join(f"{s[n]:13.10f}" for n in ("alpha", "T", "dX", "v", "dE", "SR")))

@@ -4,8 +4,17 @@ from __future__ import annotations
 import argparse
 import json
 
-from pvpdw_cosim.cli.args import (add_param, count, non_negative, number, numbers, parameters,
-                                  positive, state, value_sets)
+from pvpdw_cosim.cli.args import (
+    add_param,
+    count,
+    non_negative,
+    number,
+    numbers,
+    parameters,
+    positive,
+    state,
+    value_sets,
+)
 from pvpdw_cosim.errors import InputError
 
 # defaults of the options (the values of pvpdw_cosim.steady.gait, kept here so that building
@@ -33,8 +42,8 @@ def _add_sim_options(p: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------- gait
 def cmd_gait(args: argparse.Namespace) -> int:
     from pvpdw_cosim.params import table_params
-    from pvpdw_cosim.steady.find import find_steady_gait
     from pvpdw_cosim.simulate import Simulator
+    from pvpdw_cosim.steady.find import find_steady_gait
     params = parameters(args.param)
     if args.record < 2:
         raise InputError(f"--record must be at least 2, got {args.record}")

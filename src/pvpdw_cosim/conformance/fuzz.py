@@ -30,72 +30,27 @@ import math
 import random
 import sys
 import time
-from ctypes import POINTER, byref, c_char, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import byref, c_char, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
+
+from pvpdw_cosim.conformance.fmi2_ctypes import (
+    CS,
+    DISCARD,
+    ERROR,
+    FATAL,
+    ME,
+    OK,
+    PENDING,
+    SIGNATURES,
+    WARNING,
+    EventInfo,
+    load_library,
+)
 
 DEFAULT_SEED = 20260513
 SEED_ENV = "PVPDW_FUZZ_SEED"
 SLOW_CALL = 5.0  # s: a call slower than this counts as a hang
-
-OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)
-ME, CS = 0, 1
-
-
-class EventInfo(ctypes.Structure):
-    _fields_ = [("newDiscreteStatesNeeded", c_int), ("terminateSimulation", c_int),
-                ("nominalsOfContinuousStatesChanged", c_int),
-                ("valuesOfContinuousStatesChanged", c_int), ("nextEventTimeDefined", c_int),
-                ("nextEventTime", c_double)]
-
-
-PC = POINTER(c_char)
-SIGNATURES = {
-    "fmi2GetTypesPlatform": (c_char_p, []),
-    "fmi2GetVersion": (c_char_p, []),
-    "fmi2Instantiate": (c_void_p, [c_char_p, c_int, c_char_p, c_char_p, c_void_p, c_int, c_int]),
-    "fmi2FreeInstance": (None, [c_void_p]),
-    "fmi2SetDebugLogging": (c_int, [c_void_p, c_int, c_size_t, POINTER(c_char_p)]),
-    "fmi2SetupExperiment": (c_int, [c_void_p, c_int, c_double, c_double, c_int, c_double]),
-    "fmi2EnterInitializationMode": (c_int, [c_void_p]),
-    "fmi2ExitInitializationMode": (c_int, [c_void_p]),
-    "fmi2Terminate": (c_int, [c_void_p]),
-    "fmi2Reset": (c_int, [c_void_p]),
-    "fmi2GetReal": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)]),
-    "fmi2GetInteger": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)]),
-    "fmi2GetBoolean": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)]),
-    "fmi2GetString": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_char_p)]),
-    "fmi2SetReal": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_double)]),
-    "fmi2SetInteger": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)]),
-    "fmi2SetBoolean": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int)]),
-    "fmi2SetString": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_char_p)]),
-    "fmi2GetFMUstate": (c_int, [c_void_p, POINTER(c_void_p)]),
-    "fmi2SetFMUstate": (c_int, [c_void_p, c_void_p]),
-    "fmi2FreeFMUstate": (c_int, [c_void_p, POINTER(c_void_p)]),
-    "fmi2SerializedFMUstateSize": (c_int, [c_void_p, c_void_p, POINTER(c_size_t)]),
-    "fmi2SerializeFMUstate": (c_int, [c_void_p, c_void_p, PC, c_size_t]),
-    "fmi2DeSerializeFMUstate": (c_int, [c_void_p, PC, c_size_t, POINTER(c_void_p)]),
-    "fmi2GetDirectionalDerivative": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_uint),
-                                             c_size_t, POINTER(c_double), POINTER(c_double)]),
-    "fmi2EnterEventMode": (c_int, [c_void_p]),
-    "fmi2NewDiscreteStates": (c_int, [c_void_p, POINTER(EventInfo)]),
-    "fmi2EnterContinuousTimeMode": (c_int, [c_void_p]),
-    "fmi2CompletedIntegratorStep": (c_int, [c_void_p, c_int, POINTER(c_int), POINTER(c_int)]),
-    "fmi2SetTime": (c_int, [c_void_p, c_double]),
-    "fmi2SetContinuousStates": (c_int, [c_void_p, POINTER(c_double), c_size_t]),
-    "fmi2GetDerivatives": (c_int, [c_void_p, POINTER(c_double), c_size_t]),
-    "fmi2GetEventIndicators": (c_int, [c_void_p, POINTER(c_double), c_size_t]),
-    "fmi2GetContinuousStates": (c_int, [c_void_p, POINTER(c_double), c_size_t]),
-    "fmi2GetNominalsOfContinuousStates": (c_int, [c_void_p, POINTER(c_double), c_size_t]),
-    "fmi2SetRealInputDerivatives": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int), POINTER(c_double)]),
-    "fmi2GetRealOutputDerivatives": (c_int, [c_void_p, POINTER(c_uint), c_size_t, POINTER(c_int), POINTER(c_double)]),
-    "fmi2DoStep": (c_int, [c_void_p, c_double, c_double, c_int]),
-    "fmi2CancelStep": (c_int, [c_void_p]),
-    "fmi2GetStatus": (c_int, [c_void_p, c_int, POINTER(c_int)]),
-    "fmi2GetRealStatus": (c_int, [c_void_p, c_int, POINTER(c_double)]),
-    "fmi2GetIntegerStatus": (c_int, [c_void_p, c_int, POINTER(c_int)]),
-    "fmi2GetBooleanStatus": (c_int, [c_void_p, c_int, POINTER(c_int)]),
-    "fmi2GetStringStatus": (c_int, [c_void_p, c_int, POINTER(c_char_p)]),
-}
+STATUS_NAMES = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 
 EXTREME = [0.0, -0.0, 1.0, -1.0, 0.5, 1e-300, 5e-324, -5e-324, 1e300, -1e300,
            1.7976931348623157e308, math.nan, math.inf, -math.inf, 1e-14, 1e4, 100.0]
@@ -118,8 +73,12 @@ class Fuzzer:
     def __init__(self, fmu_path: str | Path, seed: int, verbose: bool = False,
                  library: str | Path | None = None) -> None:
         import fmpy
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
         from fmpy.logging import addLoggerProxy
 
         self.rng = random.Random(seed)
@@ -128,17 +87,12 @@ class Fuzzer:
         md = fmpy.read_model_description(str(fmu_path))
         self.guid = md.guid.encode()
         self.unzip = fmpy.extract(str(fmu_path))
-        lib = Path(library) if library else \
-            Path(self.unzip) / "binaries" / fmpy.platform / (md.coSimulation.modelIdentifier + fmpy.sharedLibraryExtension)
-        self.lib = ctypes.CDLL(str(lib))
-        self.fn = {}
-        for name, (res, args) in SIGNATURES.items():
-            f = getattr(self.lib, name)
-            f.restype = res
-            f.argtypes = args
-            self.fn[name] = f
+        binary = md.coSimulation.modelIdentifier + fmpy.sharedLibraryExtension
+        lib = Path(library) if library else Path(self.unzip) / "binaries" / fmpy.platform / binary
+        self.lib, self.fn = load_library(lib)
         self.vars = md.modelVariables
-        self.n = {t: sum(1 for v in md.modelVariables if v.type == t) for t in ("Real", "Integer", "Boolean", "String")}
+        self.n = {t: sum(1 for v in md.modelVariables if v.type == t)
+                  for t in ("Real", "Integer", "Boolean", "String")}
         self.reals = [v for v in md.modelVariables if v.type == "Real"]
         self.states_vr = [d.variable.derivative.valueReference for d in md.derivatives]
         self.der_vr = [d.variable.valueReference for d in md.derivatives]
@@ -180,13 +134,14 @@ class Fuzzer:
     def call(self, name: str, inst: Instance | None, *args, expect_log: bool = True):
         """Call fmi2<name>; check the status and the log messages that came with it."""
         self.messages.clear()
-        desc = f"{name}({'NULL' if inst is None else inst.name}{', ' if args else ''}{', '.join(_short(a) for a in args)})"
+        shown = ", ".join(["NULL" if inst is None else inst.name] + [_short(a) for a in args])
+        desc = f"{name}({shown})"
         self.history.append(desc)
         del self.history[:-20]
         t0 = time.perf_counter()
         handle = inst.handle if inst is not None else None
-        result = self.fn[name](handle, *args) if name not in ("fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2Instantiate") \
-            else self.fn[name](*args)
+        no_instance = name in ("fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2Instantiate")
+        result = self.fn[name](*args) if no_instance else self.fn[name](handle, *args)
         dt = time.perf_counter() - t0
         self.calls += 1
         if dt > self.slowest[0]:
@@ -196,15 +151,15 @@ class Fuzzer:
         res = self.fn[name].restype
         if res is c_int:
             st = self.stats.setdefault(name, {})
-            key = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}.get(result, f"invalid {result}")
+            key = STATUS_NAMES.get(result, f"invalid {result}")
             st[key] = st.get(key, 0) + 1
             if not 0 <= result <= PENDING:
                 self.violation(f"{desc} returned {result}, not an fmi2Status")
             if result == FATAL:
                 self.violation(f"{desc} returned fmi2Fatal")
-            if result in (DISCARD, ERROR) and inst is not None and inst.has_logger and expect_log:
-                if not any(s >= result or (result == DISCARD and s >= WARNING) for s, _, _ in self.messages):
-                    self.violation(f"{desc} returned {key} without a log message of that status")
+            logged = any(s >= result or (result == DISCARD and s >= WARNING) for s, _, _ in self.messages)
+            if result in (DISCARD, ERROR) and inst is not None and inst.has_logger and expect_log and not logged:
+                self.violation(f"{desc} returned {key} without a log message of that status")
             if result == OK and any(s >= ERROR for s, _, _ in self.messages):
                 self.violation(f"{desc} returned ok but logged an error")
         if self.verbose:
@@ -254,7 +209,8 @@ class Fuzzer:
             self.a_free()
         kind = self.rng.choice([ME, CS, CS, 2, -1]) if self.rng.random() < 0.1 else self.rng.choice([ME, CS])
         r = self.rng.random()
-        guid = self.guid if r < 0.85 else self.rng.choice([b"{00000000-0000-0000-0000-000000000000}", b"", None, self.guid[:-2] + b"0}"])
+        bad_guids = [b"{00000000-0000-0000-0000-000000000000}", b"", None, self.guid[:-2] + b"0}"]
+        guid = self.guid if r < 0.85 else self.rng.choice(bad_guids)
         which = self.rng.random()
         cb, has_logger = (self.cb, True)
         if which < 0.05:
@@ -269,7 +225,8 @@ class Fuzzer:
                            cb_ptr, self.rng.choice([0, 1]), self.rng.choice([0, 1]))
         valid = guid == self.guid and kind in (ME, CS) and cb_ptr is not None and cb is not self.cb_noalloc
         if handle and not valid:
-            self.violation(f"fmi2Instantiate accepted kind={kind} guid={guid!r} callbacks={'NULL' if cb_ptr is None else 'set'}")
+            callbacks = "NULL" if cb_ptr is None else "set"
+            self.violation(f"fmi2Instantiate accepted kind={kind} guid={guid!r} callbacks={callbacks}")
         if not handle and valid:
             self.violation("fmi2Instantiate refused valid arguments")
         if not handle and cb_ptr is not None and has_logger and not any(s >= ERROR for s, _, _ in self.messages):
@@ -343,8 +300,10 @@ class Fuzzer:
 
     def a_get(self) -> None:
         inst = self.pick()
-        kind, name, ctype = self.rng.choice([("Real", "fmi2GetReal", c_double), ("Integer", "fmi2GetInteger", c_int),
-                                             ("Boolean", "fmi2GetBoolean", c_int), ("String", "fmi2GetString", c_char_p)])
+        kind, name, ctype = self.rng.choice([("Real", "fmi2GetReal", c_double),
+                                             ("Integer", "fmi2GetInteger", c_int),
+                                             ("Boolean", "fmi2GetBoolean", c_int),
+                                             ("String", "fmi2GetString", c_char_p)])
         vrs = self.vr_list(self.rng.randrange(0, 6), kind)
         out = (ctype * max(len(vrs), 1))()
         if vrs and self.rng.random() < 0.05:
@@ -366,7 +325,8 @@ class Fuzzer:
     def a_do_step(self) -> None:
         inst = self.pick()
         h = self.rng.choice(STEP_SIZES) if self.rng.random() < 0.6 else self.rng.uniform(0, 0.5)
-        tc = inst.time if inst and self.rng.random() < 0.85 else self.rng.choice([0.0, -1.0, math.nan, 1e9, (inst.time if inst else 0) + 1e-12])
+        odd = [0.0, -1.0, math.nan, 1e9, (inst.time if inst else 0) + 1e-12]
+        tc = inst.time if inst and self.rng.random() < 0.85 else self.rng.choice(odd)
         st = self.call("fmi2DoStep", inst, tc, h, self.rng.choice([0, 1]))
         if st == OK and inst and math.isfinite(h) and h > 0:
             inst.time += h
@@ -379,9 +339,12 @@ class Fuzzer:
         inst = self.pick()
         r = self.rng.random()
         nx = self.nx if self.rng.random() < 0.85 else self.rng.choice([0, 1, self.nx + 1, 1000])
-        buf = self.double_array([self.real_value() if self.rng.random() < 0.3 else 0.1 * self.rng.gauss(0, 1) for _ in range(max(nx, self.nx))])
+        values = [self.real_value() if self.rng.random() < 0.3 else 0.1 * self.rng.gauss(0, 1)
+                  for _ in range(max(nx, self.nx))]
+        buf = self.double_array(values)
         if r < 0.15:
-            self.call("fmi2SetTime", inst, self.rng.choice([0.0, 0.01, 1.0, -1.0, math.nan, math.inf, self.rng.uniform(0, 5)]))
+            t = self.rng.choice([0.0, 0.01, 1.0, -1.0, math.nan, math.inf, self.rng.uniform(0, 5)])
+            self.call("fmi2SetTime", inst, t)
         elif r < 0.3:
             self.call("fmi2SetContinuousStates", inst, None if self.rng.random() < 0.05 else buf, nx)
         elif r < 0.45:

@@ -15,9 +15,9 @@ import ctypes
 import shutil
 import tempfile
 import zipfile
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -179,7 +179,7 @@ class CasadiImport:
         self.ode = self.jac = self.outputs = self.dae = None
         shutil.rmtree(self._dir, ignore_errors=True)
 
-    def __enter__(self) -> "CasadiImport":
+    def __enter__(self) -> CasadiImport:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -194,6 +194,7 @@ def casadi_walk(fmu_path: str | Path, n_steps: int = 10, tol: float = 1e-12,
     Returns one record per heel strike: time, alpha = theta1 before it, the post-impact state.
     """
     import casadi as ca
+
     from pvpdw_cosim.model import biped
 
     table = load()
@@ -225,7 +226,8 @@ def casadi_walk(fmu_path: str | Path, n_steps: int = 10, tol: float = 1e-12,
             z = np.minimum(X[0] + X[1], X[0] - X[1])
             z_prev = np.concatenate([[min(xk[0] + xk[1], xk[0] - xk[1])], z[:-1]])
             hits = np.nonzero((z_prev < 0) & (z >= 0) & (X[0] - X[1] > 0))[0]
-            fall = np.nonzero(np.array(fns["indicators"](X, np.tile(p[:, None], (1, X.shape[1])))[1, :]).ravel() <= 0)[0]
+            z_fall = np.array(fns["indicators"](X, np.tile(p[:, None], (1, X.shape[1])))[1, :]).ravel()
+            fall = np.nonzero(z_fall <= 0)[0]
             if len(hits) == 0 or (len(fall) and fall[0] < hits[0]):
                 break
             i = hits[0]

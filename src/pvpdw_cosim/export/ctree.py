@@ -17,7 +17,8 @@ from importlib import resources
 from pathlib import Path
 
 from pvpdw_cosim.errors import BuildError
-from pvpdw_cosim.fmu import build as fmu, codegen, description
+from pvpdw_cosim.fmu import build as fmu
+from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 

@@ -19,8 +19,8 @@ import casadi as ca
 import fmpy
 
 from pvpdw_cosim import __version__
-from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.errors import BuildError
+from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
 

@@ -56,7 +56,7 @@ def guid(out_dir: Path, table: Table) -> str:
     for name in ("fmi2_biped.c", "cosim_solver.c", "cosim_solver.h"):
         h.update((resources.files("pvpdw_cosim.fmu_build") / name).read_bytes())
     d = h.hexdigest()
-    return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
+    return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
 
 
 def n_indicators(fns: dict[str, ca.Function]) -> int:

@@ -21,7 +21,8 @@ CFLAGS = ("-O2", "-shared", "-fPIC")
 
 def cache_dir() -> Path:
     """Directory of the compiled libraries."""
-    root = os.environ.get("PVPDW_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "pvpdw_cosim"
+    xdg = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    root = os.environ.get("PVPDW_CACHE") or xdg / "pvpdw_cosim"
     path = Path(root) / "periodic"
     path.mkdir(parents=True, exist_ok=True)
     return path

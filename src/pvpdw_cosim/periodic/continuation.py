@@ -23,13 +23,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from pvpdw_cosim import params as parameters
+from pvpdw_cosim.errors import GaitNotFound, InputError
+from pvpdw_cosim.progress import Progress
+
 from . import stability
 from .collocation import Scheme, periodic_residual, step_model
-from pvpdw_cosim.errors import GaitNotFound, InputError
-
-from .gait import (PeriodicGait, doubling_direction, solve_from_simulation, minimal_period,
-                   solve_gait)
-from pvpdw_cosim.progress import Progress
+from .gait import PeriodicGait, doubling_direction, minimal_period, solve_from_simulation, solve_gait
 
 DISCRETE = ("margin:early_strike", "margin:fall")   # on/off tests, located by bisection
 
@@ -269,7 +268,7 @@ def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tupl
             break
         if not lo <= nxt.param <= hi:
             bound = hi if nxt.param > hi else lo
-            nxt = locate(system, pb, cur, nxt, lambda pt: pt.param - bound, settings.tol * 1e-3)
+            nxt = locate(system, pb, cur, nxt, lambda pt, bound=bound: pt.param - bound, settings.tol * 1e-3)
             branch.end = "reached the end of the parameter range"
         found, stop = _special_points(cur, nxt, system, pb, settings, index) if detect else ([], "")
         branch.bifurcations.extend(found)

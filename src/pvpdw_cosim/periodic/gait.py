@@ -2,32 +2,33 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from functools import cached_property, lru_cache
+from functools import cache, cached_property
 
 import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
-from pvpdw_cosim.model import biped
-from pvpdw_cosim.model.variables import load
-
-from . import model_functions as mf, scipy_map, stability
-from .collocation import PeriodicBVP, Scheme, StepLayout, StepModel
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.cycle import cycle_values
 from pvpdw_cosim.errors import GaitNotFound, InputError
+from pvpdw_cosim.model import biped
+from pvpdw_cosim.model.variables import load
+
+from . import model_functions as mf
+from . import scipy_map, stability
+from .collocation import PeriodicBVP, Scheme, StepLayout, StepModel
 
 # margins that must stay positive for a physical gait (located on a branch when they vanish)
 MARGINS = ("impulse_y", "liftoff_speed", "strike_rate", "theta_H")
 
 
-@lru_cache(maxsize=None)
+@cache
 def periodic_bvp(k: int, scheme: Scheme = Scheme(), codegen: bool = False) -> PeriodicBVP:
     """The k-period BVP, built once per process."""
     return PeriodicBVP(k, scheme, codegen)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _powers() -> ca.Function:
     """(x, p) -> (p1, p2): the joint powers of biped's control law, for the |p| quadrature."""
     x, u, p, P = biped.symbols()
@@ -35,7 +36,7 @@ def _powers() -> ca.Function:
     return ca.Function("powers", [x, p], [ca.vertcat(p1, p2)])
 
 
-@lru_cache(maxsize=None)
+@cache
 def _gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre nodes and weights on [0, 1]."""
     x, w = np.polynomial.legendre.leggauss(n)
@@ -68,7 +69,7 @@ def abs_work(layout: StepLayout, w: np.ndarray, p: np.ndarray, gauss: int = 8) -
         cuts = [0.0, 1.0]
         for m in range(2):
             for a in np.flatnonzero(vals[m, i, :-1] * vals[m, i, 1:] < 0):
-                cuts.append(brentq(lambda s, m=m: float(pw([(Xe, sch.basis(s))])[m, 0]),
+                cuts.append(brentq(lambda s, m=m, Xe=Xe: float(pw([(Xe, sch.basis(s))])[m, 0]),
                                    probe[a], probe[a + 1], xtol=1e-14))
         if len(cuts) == 2:
             pieces.append((Xe, whole, gw))

@@ -5,7 +5,7 @@ Functions the FMU is generated from) and a few helpers defined on top of them he
 """
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
@@ -19,7 +19,7 @@ N_INPUT = len(load().section("input"))
 SECTION = [0, 2, 3]   # section coordinates y = (theta1, dtheta1, dtheta2) of x; theta2 = -theta1
 
 
-@lru_cache(maxsize=None)
+@cache
 def functions() -> dict[str, ca.Function]:
     """biped.functions(), cached: ode, indicators, impact, descriptors, ..."""
     return biped.functions()

@@ -1,8 +1,8 @@
 """A GIF of the biped walking its steady gait (matplotlib's PillowWriter)."""
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 from matplotlib.animation import PillowWriter

@@ -4,10 +4,10 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from pvpdw_cosim.plots import subplots
 import numpy as np
 
 from pvpdw_cosim.periodic.continuation import Analysis, Branch
+from pvpdw_cosim.plots import subplots
 
 MARKERS = {"PD": ("o", "red"), "fold": ("s", "black"), "NS": ("D", "magenta"),
            "invalid": ("x", "black")}

@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import matplotlib
 import numpy as np
@@ -26,9 +26,8 @@ import numpy as np
 from pvpdw_cosim.plots import stick, subplots
 from pvpdw_cosim.records import find_sweeps, load_sweep, rows, write_csv
 from pvpdw_cosim.steady.analysis import doubling_bracket, fall_value, first_doubling
-from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL,
-                                      SIM_TOL, Gait)
 from pvpdw_cosim.steady.find import walk_steady_gait
+from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL, Gait
 from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweeps
 
 DPI = 110
@@ -171,12 +170,12 @@ def attractor_rows(records: Sequence[dict]) -> list[dict]:
 def fig6(sweeps: Mapping[float, tuple[dict, list[dict]]], out: Path) -> Path:
     fig, axes = subplots(3, 2, figsize=(11, 10), sharex=True)
     table = []
-    for c, (R, (meta, recs)) in enumerate(sorted(sweeps.items())):
+    for c, (R, (_meta, recs)) in enumerate(sorted(sweeps.items())):
         data = attractor_rows(recs)
         table += [{"R": R, **d} for d in data]
         x = np.array([d["value"] for d in data])
         fall, dbl = fall_value(recs), first_doubling(recs)
-        for ax, (key, label) in zip(axes.T.ravel(), PANELS):
+        for ax, (key, _label) in zip(axes.T.ravel(), PANELS):
             ax.plot(x, [d[key] for d in data], ".", ms=2.5, color=f"C{c}",
                     label=f"R = {R:g} m" if key == "T" else None)
             if dbl is not None:

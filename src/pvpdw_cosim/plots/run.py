@@ -4,7 +4,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from pvpdw_cosim.plots import subplots
-
 from pvpdw_cosim.simulate import Run
 
 

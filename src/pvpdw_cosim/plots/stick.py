@@ -6,8 +6,8 @@ only; the dynamics stay in the FMU.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
@@ -27,7 +27,8 @@ def pose(x_hip: float, y_hip: float, theta1: float, theta2: float, theta3: float
          p: Mapping[str, float]) -> Pose:
     l, R = p["a"] + p["b"], p["R"]
     hip = np.array([x_hip, y_hip])
-    axis = lambda th: np.array([np.sin(th), np.cos(th)])
+    def axis(th):
+        return np.array([np.sin(th), np.cos(th)])
     return Pose(hip=hip, stance_centre=hip - (l - R) * axis(theta1),
                 swing_centre=hip - (l - R) * axis(theta2),
                 torso=hip + p["l_T"] * axis(theta3), theta1=theta1, theta2=theta2, R=R)

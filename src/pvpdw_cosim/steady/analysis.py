@@ -1,7 +1,7 @@
 """What a sweep shows: period changes, the first doubling, the fall."""
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from pvpdw_cosim.steady.sweep import SweepSpec
 

@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 from pvpdw_cosim.params import default_state, robot, table_params
-from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
-                                     Gait, settle)
+from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL, Gait, settle
 
 
 def _linear(a: Mapping[str, float], b: Mapping[str, float], n: int | None) -> list[dict]:

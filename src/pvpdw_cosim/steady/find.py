@@ -3,14 +3,13 @@ walking there from Table I when that falls (`steady.approach`), extended until a
 """
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from pvpdw_cosim.errors import GaitNotFound
 from pvpdw_cosim.params import robot, table_params
 from pvpdw_cosim.simulate import Run, Simulator
 from pvpdw_cosim.steady.approach import approach as walk_there
-from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
-                                     Gait, settle)
+from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL, Gait, settle
 
 
 def _changed(p: Mapping[str, float]) -> str:

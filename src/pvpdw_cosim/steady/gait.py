@@ -7,8 +7,8 @@ groups the per-step records: the period (`steady.period`) and the cycle values
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
 
 from pvpdw_cosim.cycle import cycle_values
 from pvpdw_cosim.params import default_state, robot

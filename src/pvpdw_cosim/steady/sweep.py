@@ -26,19 +26,17 @@ import os
 import queue as queue_mod
 import sys
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
 
-from pvpdw_cosim.params import robot
-from pvpdw_cosim.steady.find import find_steady_gait
-from pvpdw_cosim.steady.gait import (DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL,
-                                     Gait, settle)
-from pvpdw_cosim.progress import Progress
-from pvpdw_cosim.records import (FORMAT, columns, read_records, versions, fmu_info)
 from pvpdw_cosim.model.variables import load
-
+from pvpdw_cosim.params import robot
+from pvpdw_cosim.progress import Progress
+from pvpdw_cosim.records import FORMAT, columns, fmu_info, read_records, versions
+from pvpdw_cosim.steady.find import find_steady_gait
+from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL, Gait, settle
 
 
 def _fmt(x: float) -> str:
@@ -123,7 +121,7 @@ class SweepSpec:
         return d
 
     @classmethod
-    def from_dict(cls, d: Mapping) -> "SweepSpec":
+    def from_dict(cls, d: Mapping) -> SweepSpec:
         return cls(**{k: (tuple(v) if k == "state" and v is not None else v) for k, v in d.items()})
 
 
@@ -137,7 +135,7 @@ def make_meta(spec: SweepSpec, fmu_path: str | Path) -> dict:
     return {"format": FORMAT, "name": spec.name, "spec": spec.to_dict(),
             "params": robot(spec.params_at(values[0])), "n_values": len(values),
             "fmu": fmu_info(fmu_path), "versions": versions(),
-            "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+            "created": datetime.now(UTC).isoformat(timespec="seconds")}
 
 
 def prepare(spec: SweepSpec, out_dir: str | Path, fmu_path: str | Path, resume: bool) -> int:
@@ -262,7 +260,8 @@ def _worker(jobs: list[tuple[int, dict]], out_dir: str, fmu_path: str, queue) ->
         sim = _worker_sim(fmu_path)
         for idx, spec_dict in jobs:
             spec = SweepSpec.from_dict(spec_dict)
-            report = lambda done, n, rec, idx=idx: queue.put(("progress", idx, done, _brief(spec, rec)))
+            def report(done, n, rec, idx=idx, spec=spec):
+                return queue.put(("progress", idx, done, _brief(spec, rec)))
             recs = continue_sweep(spec, out_dir, sim, report)
             queue.put(("done", idx, len(recs), ""))
     except BaseException as e:  # report, then end this worker
@@ -301,7 +300,8 @@ def run_sweeps(specs: Sequence[SweepSpec], out_dir: str | Path, resume: bool = F
             if todo:
                 with Simulator(fmu_path) as sim:
                     for i in todo:
-                        report = lambda d, n, rec, i=i: bar.update(i, d, _brief(specs[i], rec))
+                        def report(d, n, rec, i=i):
+                            return bar.update(i, d, _brief(specs[i], rec))
                         recs = continue_sweep(specs[i], out_dir, sim, report)
                         bar.finish(i, _brief(specs[i], recs[-1]) if recs else "")
         else:
