@@ -2,9 +2,15 @@
 
 One `Simulator` holds one extracted FMU and one co-simulation instance; each run resets the
 instance (fmi2Reset) instead of extracting the FMU again. The dynamics live only in the FMU.
+
+Settings: `tol` (the FMU's solver tolerance) may come as the `tol` argument or in `params`
+(as any other setting, e.g. from `--param tol=1e-8`); both at once must agree. Work that
+cannot finish or would not fit in memory (more than MAX_STEPS steps, MAX_SAMPLES samples or
+MAX_TIME simulated seconds) is refused before it starts.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import shutil
 from collections.abc import Iterable, Mapping, Sequence
@@ -18,8 +24,10 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2Discard, fmi2Integer, fmi2Real, fmi2True, fmi2ValueReference, fmi2Warning
 
 from pvpdw_cosim import params as parameters
+from pvpdw_cosim.errors import DataError, FMUError, InputError
 from pvpdw_cosim.fmi_logging import make_callbacks, release
 from pvpdw_cosim.fmu.build import ensure_fmu
+from pvpdw_cosim.model.variables import load
 from pvpdw_cosim.params import STATES, default_state
 
 # per-step record: key -> FMU output it is read from
@@ -30,11 +38,16 @@ STEP_FIELDS = {
     "liftoff_speed": "liftoff_speed_last", "E_loss": "E_loss_last",
 }
 PLUS = ("theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
+INPUTS = tuple(load().names("input"))
 # The gait-following communication step: the first is FIRST_COMM_STEP, then COMM_STEP_FRACTION
 # of the last step period (at least MIN_COMM_STEP). The benchmark's loops use the same rule.
 FIRST_COMM_STEP = 0.3
 COMM_STEP_FRACTION = 0.8
 MIN_COMM_STEP = 1e-3
+DEFAULT_TOL = 1e-10   # the FMU's own default (variables.toml, setting tol)
+MAX_STEPS = 10_000_000      # steps of one run (their records are kept in memory)
+MAX_SAMPLES = 10_000_000    # time-series samples of one run
+MAX_TIME = 1e6              # simulated seconds of one run (about 10^6 steps)
 
 SERIES = ("theta1", "theta2", "dtheta1", "dtheta2", "work", "abs_work", "theta3", "thetaH", "u1", "u2", "E", "power",
           "x_hip", "y_hip", "swing_clearance", "step_count")
@@ -59,8 +72,9 @@ class Simulator:
     """A reusable co-simulation instance of the biped FMU."""
 
     def __init__(self, fmu_path: str | Path | None = None, logging: bool = False) -> None:
+        self.fmu = None
         self.path = Path(fmu_path) if fmu_path else ensure_fmu()
-        self.md = fmpy.read_model_description(str(self.path))
+        self.md = read_fmu(self.path)
         self._unzip = fmpy.extract(str(self.path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
@@ -86,7 +100,7 @@ class Simulator:
 
     # ------------------------------------------------------------------ plumbing
     def close(self) -> None:
-        """Free the instance and delete the extracted FMU."""
+        """Free the instance and delete the extracted FMU (a closed Simulator refuses runs)."""
         if self.fmu is not None:
             self.fmu.freeInstance()
             release(self._log_key)
@@ -99,6 +113,15 @@ class Simulator:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    def _open(self) -> None:
+        if self.fmu is None:
+            raise InputError("this Simulator is closed (close() or the end of its `with` block "
+                             "freed its FMU instance); make a new Simulator")
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):   # at interpreter exit fmpy may already be gone
+            self.close()
+
     def _set(self, values: Mapping[str, float]) -> None:
         for name, value in values.items():
             if self.types[name] == "Boolean":
@@ -107,25 +130,27 @@ class Simulator:
                 self.fmu.setReal([self.vr[name]], [float(value)])
 
     def start(self, state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
-              tol: float = 1e-10, u_ext: tuple[float, float] = (0.0, 0.0)) -> None:
+              tol: float | None = None, u_ext: Sequence[float] = (0.0, 0.0)) -> None:
         """Reset the instance and initialize it at `state` (post-impact) with `params`."""
+        self._open()
         params = parameters.check(params)
-        state = tuple(state) if state is not None else default_state()
-        if len(state) != 4 or not all(math.isfinite(s) for s in state):
-            raise ValueError(f"state must be 4 finite numbers (theta1, theta2, dtheta1, dtheta2), got {state}")
+        tol = resolve_tol(params, tol)
+        params.pop("tol", None)
+        state = parameters.check_state(state) if state is not None else default_state()
+        u_ext = _inputs(u_ext)
         if not self._fresh:
             self.fmu.reset()
         self._fresh = False
         self.messages.clear()
         self._set(params)
-        self._set({"tol": tol, "u1_ext": u_ext[0], "u2_ext": u_ext[1]})
+        self._set({"tol": tol, **dict(zip(INPUTS, u_ext))})
         self._set(dict(zip(STATES, state)))
         self.fmu.setupExperiment(startTime=0.0)
         try:
             self.fmu.enterInitializationMode()
             self.fmu.exitInitializationMode()
         except FMICallException:
-            raise ValueError(self.last_message() or "the FMU refused the initial values") from None
+            raise InputError(self.last_message() or "the FMU refused the initial values") from None
         self.time = 0.0
 
     def last_message(self) -> str | None:
@@ -133,6 +158,7 @@ class Simulator:
         return bad[-1] if bad else None
 
     def get(self, names: Iterable[str]) -> list[float]:
+        self._open()
         names = list(names)
         return list(self.fmu.getReal([self.vr[n] for n in names]))
 
@@ -143,7 +169,7 @@ class Simulator:
             self.time = self.fmu.getRealStatus(2)  # fmi2LastSuccessfulTime
             return False
         if status > fmi2Warning:
-            raise RuntimeError(self.last_message() or f"fmi2DoStep returned status {status}")
+            raise FMUError(self.last_message() or f"fmi2DoStep returned status {status}")
         self.time += h
         return True
 
@@ -161,8 +187,8 @@ class Simulator:
     # ------------------------------------------------------------------ runs
     def run(self, n_steps: int | None = None, t_end: float | None = None,
             state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
-            tol: float = 1e-10, series_dt: float | None = None,
-            u_ext: tuple[float, float] = (0.0, 0.0)) -> Run:
+            tol: float | None = None, series_dt: float | None = None,
+            u_ext: Sequence[float] = (0.0, 0.0)) -> Run:
         """Simulate until `n_steps` heel strikes or time `t_end` (whichever comes first).
 
         Without `series_dt` the communication step follows the gait (0.8 of the last step
@@ -170,14 +196,8 @@ class Simulator:
         FMU state, so no step's record is missed. Results do not depend on the communication
         step: the FMU's solver reads communication points off its dense output.
         """
-        if n_steps is None and t_end is None:
-            raise ValueError("give n_steps or t_end")
-        if n_steps is not None and n_steps < 0:
-            raise ValueError(f"n_steps must be >= 0, got {n_steps}")
-        if t_end is not None and not t_end > 0:
-            raise ValueError(f"t_end must be positive, got {t_end}")
-        if series_dt is not None and not series_dt > 0:
-            raise ValueError(f"series_dt must be positive, got {series_dt}")
+        self._open()
+        check_run_size(n_steps, t_end, series_dt)
         self.start(state, params, tol, u_ext)
         run = Run()
         t_stop = math.inf if t_end is None else t_end
@@ -244,9 +264,83 @@ class Simulator:
         return self.run(n_steps=n, **kw)
 
     def step_map(self, state: Sequence[float], params: Mapping[str, float] | None = None,
-                 n: int = 1, tol: float = 1e-12) -> np.ndarray:
+                 n: int = 1, tol: float | None = 1e-12) -> np.ndarray:
         """The post-impact state after `n` steps from post-impact `state` (NaNs on a fall)."""
         r = self.run(n_steps=n, state=state, params=params, tol=tol)
         if r.fell or len(r.steps) < n:
             return np.full(4, np.nan)
         return np.array(r.steps[-1]["state_plus"])
+
+
+# ---------------------------------------------------------------------------- checks
+def read_fmu(path: Path):
+    """The model description of the FMU at `path`; InputError/DataError name what is wrong."""
+    import zipfile
+    if not path.is_file():
+        raise InputError(f"{path}: no such FMU file")
+    if not zipfile.is_zipfile(path):
+        raise DataError(f"{path} is not an FMU (not a zip archive)")
+    try:
+        return fmpy.read_model_description(str(path))
+    except Exception as e:   # fmpy raises whatever its XML and zip readers raise
+        raise DataError(f"{path} is not a readable FMU: {e}") from None
+
+
+def resolve_tol(params: Mapping[str, float], tol: float | None) -> float:
+    """The FMU solver tolerance of a run: `params['tol']` or `tol` (they must agree), else
+    the FMU's default; checked against the table's range."""
+    given = params.get("tol")
+    if given is not None and tol is not None and float(tol) != float(given):
+        raise InputError(f"tol is given twice ({tol:g} as an argument, {given:g} as a parameter)")
+    value = given if given is not None else (tol if tol is not None else DEFAULT_TOL)
+    return float(parameters.convert("tol", value))
+
+
+def _inputs(u_ext: object) -> tuple[float, ...]:
+    n = len(INPUTS)
+    try:
+        values = tuple(float(u) for u in u_ext)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise InputError(f"u_ext must be {n} numbers ({', '.join(INPUTS)}), got {u_ext!r}") from None
+    if len(values) != n or not all(math.isfinite(u) for u in values):
+        raise InputError(f"u_ext must be {n} finite numbers ({', '.join(INPUTS)}), got {u_ext!r}")
+    return values
+
+
+def _whole(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{name} must be a whole number, got {value!r}")
+    return int(value)
+
+
+def _seconds(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputError(f"{name} must be a number of seconds, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name} must be a finite positive number of seconds, got {value}")
+    return value
+
+
+def check_run_size(n_steps: object, t_end: object, series_dt: object) -> None:
+    """Refuse a run that cannot end or would not fit in memory, before it starts."""
+    if n_steps is None and t_end is None:
+        raise InputError("give n_steps or t_end")
+    if n_steps is not None:
+        n = _whole("n_steps", n_steps)
+        if n < 0:
+            raise InputError(f"n_steps must be >= 0, got {n}")
+        if n > MAX_STEPS:
+            raise InputError(f"n_steps = {n} is more than one run holds ({MAX_STEPS} steps); "
+                             "split the run (e.g. carry the state from run to run)")
+    if t_end is not None:
+        t = _seconds("t_end", t_end)
+        if t > MAX_TIME:
+            raise InputError(f"t_end = {t:g} s is more than one run takes ({MAX_TIME:g} s, about "
+                             f"{MAX_TIME:g} steps); split the run")
+    if series_dt is not None:
+        dt = _seconds("series_dt", series_dt)
+        horizon = float(t_end) if t_end is not None else 2.0 * float(n_steps)   # ~2 s a step at most
+        if horizon / dt > MAX_SAMPLES:
+            raise InputError(f"a series every {dt:g} s over {horizon:g} s is more than "
+                             f"{MAX_SAMPLES} samples; use a longer series_dt")

@@ -37,6 +37,16 @@ def non_negative(text: str) -> float:
     return value
 
 
+def tolerance(text: str) -> float:
+    """The FMU solver's tolerance, within the range of the variable table's `tol`."""
+    from pvpdw_cosim.params import convert
+    value = number(text)
+    try:
+        return float(convert("tol", value))
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def count(text: str) -> int:
     """A whole number >= 0."""
     try:

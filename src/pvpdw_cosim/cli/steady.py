@@ -13,6 +13,7 @@ from pvpdw_cosim.cli.args import (
     parameters,
     positive,
     state,
+    tolerance,
     value_sets,
 )
 from pvpdw_cosim.errors import InputError
@@ -27,12 +28,12 @@ PERIOD_TOL = 1e-6
 FIGURES = ("fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "anim")
 
 
-def _add_sim_options(p: argparse.ArgumentParser) -> None:
+def _add_sim_options(p: argparse.ArgumentParser, tol_default: float | None = SIM_TOL) -> None:
     p.add_argument("--transient", type=count, default=DEFAULT_TRANSIENT,
                    help=f"steps walked before recording (default {DEFAULT_TRANSIENT})")
     p.add_argument("--record", type=count, default=DEFAULT_RECORD,
                    help=f"steps recorded for the period and the plots (default {DEFAULT_RECORD})")
-    p.add_argument("--tol", type=positive, default=SIM_TOL,
+    p.add_argument("--tol", type=tolerance, default=tol_default,
                    help=f"solver tolerance of the FMU (default {SIM_TOL:g})")
     p.add_argument("--period-tol", type=positive, default=PERIOD_TOL,
                    help=f"max spread of post-impact states within a period class "
@@ -47,6 +48,8 @@ def cmd_gait(args: argparse.Namespace) -> int:
     params = parameters(args.param)
     if args.record < 2:
         raise InputError(f"--record must be at least 2, got {args.record}")
+    if args.max_transient < args.transient:
+        raise InputError(f"--max-transient {args.max_transient} is below --transient {args.transient}")
     with Simulator() as sim:
         g = find_steady_gait(sim, params, args.state, args.transient, args.record,
                       max_transient=args.max_transient, approach=args.approach,
@@ -138,7 +141,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     add_param(p)
     p.add_argument("--state", type=state, metavar="TH1,TH2,DTH1,DTH2",
                    help="post-impact start state (default: the table's)")
-    _add_sim_options(p)
+    _add_sim_options(p, tol_default=None)
     p.add_argument("--max-transient", type=count, default=3000,
                    help="extend the transient up to this many steps until a period shows "
                         "(default 3000)")

@@ -11,7 +11,7 @@ import math
 from collections.abc import Mapping
 
 from pvpdw_cosim.params import default_state, robot, table_params
-from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL, Gait, settle
+from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, Gait, settle
 
 
 def _linear(a: Mapping[str, float], b: Mapping[str, float], n: int | None) -> list[dict]:
@@ -53,7 +53,7 @@ def approach_paths(target: Mapping[str, float], n: int | None = None) -> list[li
 
 def approach(sim, target: Mapping[str, float], n: int | None = None,
                  transient: int = DEFAULT_TRANSIENT, record: int = DEFAULT_RECORD,
-                 tol: float = SIM_TOL, period_tol: float = PERIOD_TOL) -> Gait:
+                 tol: float | None = None, period_tol: float = PERIOD_TOL) -> Gait:
     """Walk from Table I and its start state to `target`, carrying the post-impact state.
 
     Tries the paths of `approach_paths` in turn and returns the first that arrives; when all

@@ -9,7 +9,7 @@ from pvpdw_cosim.errors import GaitNotFound
 from pvpdw_cosim.params import robot, table_params
 from pvpdw_cosim.simulate import Run, Simulator
 from pvpdw_cosim.steady.approach import approach as walk_there
-from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL, Gait, settle
+from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, Gait, settle
 
 
 def _changed(p: Mapping[str, float]) -> str:
@@ -22,7 +22,7 @@ def find_steady_gait(sim: Simulator, params: Mapping[str, float] | None = None,
               state: Sequence[float] | None = None, transient: int = DEFAULT_TRANSIENT,
               record: int = DEFAULT_RECORD, max_transient: int | None = None,
               approach: str = "auto", approach_steps: int | None = None,
-              tol: float = SIM_TOL, period_tol: float = PERIOD_TOL) -> Gait:
+              tol: float | None = None, period_tol: float = PERIOD_TOL) -> Gait:
     """The steady gait for `params`, by simulation.
 
     Starts from `state` (default: the table's start state, which walks for Table I). With
@@ -65,7 +65,7 @@ def find_steady_gait(sim: Simulator, params: Mapping[str, float] | None = None,
 
 def walk_steady_gait(sim: Simulator, params: Mapping[str, float] | None, n_steps: int,
                      dt: float = 0.005, transient: int = DEFAULT_TRANSIENT,
-                     record: int = DEFAULT_RECORD, tol: float = SIM_TOL,
+                     record: int = DEFAULT_RECORD, tol: float | None = None,
                      period_tol: float = PERIOD_TOL) -> tuple[Gait, Run]:
     """(gait, run): the steady gait for `params` and `n_steps` of it with a time series every
     `dt` (for figures and animations). GaitNotFound when the biped falls."""

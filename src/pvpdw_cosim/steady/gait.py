@@ -61,7 +61,7 @@ class Gait:
 
 def settle(sim: Simulator, params: Mapping[str, float] | None, state: Sequence[float] | None,
            transient: int = DEFAULT_TRANSIENT, record: int = DEFAULT_RECORD,
-           tol: float = SIM_TOL, period_tol: float = PERIOD_TOL) -> Gait:
+           tol: float | None = None, period_tol: float = PERIOD_TOL) -> Gait:
     """One run of `transient + record` steps from `state`; the period of the last `record`."""
     if transient < 0 or record < 1:
         raise ValueError(f"need transient >= 0 and record >= 1, got {transient} and {record}")

@@ -31,12 +31,16 @@ from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
+from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.model.variables import load
-from pvpdw_cosim.params import robot
+from pvpdw_cosim.params import check_state, convert, robot
 from pvpdw_cosim.progress import Progress
 from pvpdw_cosim.records import FORMAT, columns, fmu_info, read_records, versions
 from pvpdw_cosim.steady.find import find_steady_gait
 from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL, Gait, settle
+
+MAX_VALUES = 1_000_000          # values of one sweep
+MAX_STEPS_PER_VALUE = 1_000_000  # transient + record
 
 
 def _fmt(x: float) -> str:
@@ -69,33 +73,53 @@ class SweepSpec:
         names = load().names("parameter")
         for name in [self.param, *self.fixed]:
             if name not in names:
-                raise ValueError(f"unknown parameter {name!r}; parameters are: {', '.join(names)}")
+                hint = (f"{name} is a simulation setting; give it as its own option (--tol)"
+                        if name in load().by_name else
+                        f"unknown parameter {name!r}; parameters are: {', '.join(names)}")
+                raise InputError(hint)
         if self.param in self.fixed:
-            raise ValueError(f"{self.param} is swept and cannot also be fixed")
+            raise InputError(f"{self.param} is swept and cannot also be fixed")
         for label, x in (("from", self.start), ("to", self.stop), ("step", self.step)):
             if not math.isfinite(x):
-                raise ValueError(f"--{label} must be a finite number, got {x}")
+                raise InputError(f"--{label} must be a finite number, got {x}")
         if not self.step > 0:
-            raise ValueError(f"--step must be positive, got {_fmt(self.step)} "
+            raise InputError(f"--step must be positive, got {_fmt(self.step)} "
                              "(the direction comes from --from and --to)")
         if self.start == self.stop:
-            raise ValueError(f"empty range: --from and --to are both {_fmt(self.start)}")
+            raise InputError(f"empty range: --from and --to are both {_fmt(self.start)}")
         if self.step > abs(self.stop - self.start) * (1 + 1e-9):
-            raise ValueError(f"empty range: --step {_fmt(self.step)} is larger than the range "
+            raise InputError(f"empty range: --step {_fmt(self.step)} is larger than the range "
                              f"{_fmt(self.start)} .. {_fmt(self.stop)}")
+        if self.n_values > MAX_VALUES:
+            raise InputError(f"--step {_fmt(self.step)} makes {self.n_values:.3g} values from "
+                             f"{_fmt(self.start)} to {_fmt(self.stop)}; a sweep holds at most "
+                             f"{MAX_VALUES}")
         if self.transient < 0 or self.record < 2:
-            raise ValueError(f"need --transient >= 0 and --record >= 2, got {self.transient} "
+            raise InputError(f"need --transient >= 0 and --record >= 2, got {self.transient} "
                              f"and {self.record}")
+        if self.transient + self.record > MAX_STEPS_PER_VALUE:
+            raise InputError(f"--transient + --record = {self.transient + self.record} steps per "
+                             f"value is more than {MAX_STEPS_PER_VALUE}")
         if self.on_fall not in ("stop", "continue"):
-            raise ValueError(f"on_fall must be stop or continue, got {self.on_fall!r}")
-        if self.state is not None and (len(self.state) != 4
-                                       or not all(math.isfinite(s) for s in self.state)):
-            raise ValueError(f"the start state needs 4 finite numbers, got {self.state}")
+            raise InputError(f"on_fall must be stop or continue, got {self.on_fall!r}")
+        if self.state is not None:
+            check_state(self.state)
+        convert("tol", self.tol)
         for v in (self.values()[0], self.values()[-1]):  # ranges are checked at both ends
             robot(self.params_at(v))
 
+    @property
+    def n_values(self) -> int:
+        """How many values the sweep has (without making them)."""
+        return int(math.floor(abs(self.stop - self.start) / self.step + 1e-9)) + 1
+
+    @property
+    def last_value(self) -> float:
+        """The last value: `stop`, or the last whole step before it."""
+        return self.values()[-1]
+
     def values(self) -> list[float]:
-        n = int(math.floor(abs(self.stop - self.start) / self.step + 1e-9))
+        n = self.n_values - 1
         sign = 1.0 if self.stop > self.start else -1.0
         return [round(self.start + sign * i * self.step, 12) + 0.0 for i in range(n + 1)]
 
