@@ -10,6 +10,7 @@ in the FMU cache.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -125,7 +126,9 @@ def ensure_build(variant: str = "plain") -> dict[str, Path]:
     """A cached build of the tree with the example and the stress driver, per variant."""
     if variant not in VARIANTS:
         raise ValueError(f"unknown build variant {variant!r}; variants: {', '.join(VARIANTS)}")
-    root = fmu.cache_dir() / fmu.build_key() / f"ctree-{variant}"
+    # the FMU's build key does not cover the example and the stress driver: key them here
+    drivers = hashlib.sha256(_layer_file(EXAMPLE) + _layer_file(STRESS)).hexdigest()[:12]
+    root = fmu.cache_dir() / fmu.build_key() / f"ctree-{variant}-{drivers}"
     done = root / "built.ok"
     build_type, flags = VARIANTS[variant]
     if done.exists():
