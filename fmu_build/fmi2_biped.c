@@ -22,6 +22,10 @@
 #include "pvpdw_model.h"
 
 #define NX N_STATES
+/* Value references are unique across types (model/variables.py): Reals 0 .. N_REAL - 1 index
+ * m->r directly, the Integers and Booleans follow in blocks of their own. */
+#define IV(vr) ((vr) - VR_INTEGER_BASE)   /* index into m->iv */
+#define BV(vr) ((vr) - VR_BOOLEAN_BASE)   /* index into m->bv */
 
 /* ------------------------------------------------------------------ instance */
 typedef enum {
@@ -178,7 +182,7 @@ static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
         m->res[0] = &desc[0]; m->res[1] = &desc[1]; m->res[2] = &desc[2]; m->res[3] = &desc[3];
         pvpdw_descriptors(m->arg, m->res, m->iw, m->w, 0);
     }
-    m->iv[VR_step_count] += 1;
+    m->iv[IV(VR_step_count)] += 1;
     m->r[VR_t_impact_last] = t;
     m->r[VR_alpha_prev_last] = m->alpha_prev;
     m->r[VR_alpha_last] = alpha;
@@ -197,7 +201,7 @@ static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
     m->r[VR_dtheta1_plus] = xp[2];
     m->r[VR_dtheta2_plus] = xp[3];
     logmsg(m, fmi2OK, LOG_EVENTS, "heel strike %d at t = %.12g s: alpha = %.10g rad, T = %.10g s, "
-           "dX = %.10g m, SR = %.10g, impulse = (%.6g, %.6g) N s", (int)m->iv[VR_step_count], t,
+           "dX = %.10g m, SR = %.10g, impulse = (%.6g, %.6g) N s", (int)m->iv[IV(VR_step_count)], t,
            alpha, T, desc[0], desc[3], imp[0], imp[1]);
     if (!(imp[1] > 0)) {
         snprintf(reason, n, "non-physical heel strike at t = %.12g s: vertical impulse %.6g N s is not positive", t, imp[1]);
@@ -307,9 +311,9 @@ static fmi2Integer clamp_count(long n) { return n > 2147483647L ? 2147483647 : (
 
 /* Publish the solver counters as the diagnostic outputs. */
 static void update_counters(Model *m) {
-    m->iv[VR_rhs_evaluations] = clamp_count(m->ig.n_rhs);
-    m->iv[VR_solver_steps] = clamp_count(m->ig.n_steps);
-    m->iv[VR_rejected_steps] = clamp_count(m->ig.n_rejected);
+    m->iv[IV(VR_rhs_evaluations)] = clamp_count(m->ig.n_rhs);
+    m->iv[IV(VR_solver_steps)] = clamp_count(m->ig.n_steps);
+    m->iv[IV(VR_rejected_steps)] = clamp_count(m->ig.n_rejected);
 }
 
 /* Advance the co-simulation to `target`; the visible state is read off the dense output. */
@@ -490,9 +494,36 @@ fmi2Status fmi2Reset(fmi2Component c) {
 }
 
 /* ------------------------------------------------------------------ FMI: getters and setters */
-static int vr_ok(Model *m, const char *fn, fmi2ValueReference vr, int n) {
-    if (vr < (fmi2ValueReference)n) return 1;
-    logmsg(m, fmi2Error, LOG_ERROR, "%s: unknown value reference %u", fn, (unsigned)vr);
+/* The FMI type of a value reference: each one names one variable of one type. */
+typedef enum { VT_REAL, VT_INTEGER, VT_BOOLEAN, VT_NONE } VarType;
+static const char *const VT_NAME[] = {"Real", "Integer", "Boolean"};
+
+static VarType vr_type(fmi2ValueReference vr) {
+    if (vr < (fmi2ValueReference)N_REAL) return VT_REAL;
+    if (vr >= (fmi2ValueReference)VR_INTEGER_BASE && vr < (fmi2ValueReference)(VR_INTEGER_BASE + N_INTEGER)) return VT_INTEGER;
+    if (vr >= (fmi2ValueReference)VR_BOOLEAN_BASE && vr < (fmi2ValueReference)(VR_BOOLEAN_BASE + N_BOOLEAN)) return VT_BOOLEAN;
+    return VT_NONE;
+}
+
+static const char *vr_name(fmi2ValueReference vr) {
+    switch (vr_type(vr)) {
+    case VT_REAL: return REAL_NAME[vr];
+    case VT_INTEGER: return INTEGER_NAME[IV(vr)];
+    case VT_BOOLEAN: return BOOLEAN_NAME[BV(vr)];
+    default: return "?";
+    }
+}
+
+/* Is vr a variable of type `want`? If not, log why (unknown, or a variable of another type). */
+static int vr_ok(Model *m, const char *fn, fmi2ValueReference vr, VarType want) {
+    VarType t = vr_type(vr);
+    if (t == want) return 1;
+    if (t == VT_NONE)
+        logmsg(m, fmi2Error, LOG_ERROR, "%s: unknown value reference %u", fn, (unsigned)vr);
+    else
+        logmsg(m, fmi2Error, LOG_ERROR, "%s: value reference %u is %s, a%s %s variable, not a%s %s (use fmi2%s%s)",
+               fn, (unsigned)vr, vr_name(vr), t == VT_INTEGER ? "n" : "", VT_NAME[t],
+               want == VT_INTEGER ? "n" : "", VT_NAME[want], strncmp(fn, "fmi2Get", 7) == 0 ? "Get" : "Set", VT_NAME[t]);
     return 0;
 }
 
@@ -500,10 +531,23 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     Model *m = (Model *)c;
     if (!check_state(m, "fmi2GetReal", ST_ANY)) return fmi2Error;
     if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetReal: null array");
+    /* Any variable can be read as a Real: value references are unique across types, so the
+     * read is unambiguous, and Integer and Boolean values convert to double exactly. CasADi's
+     * FMU import (3.8) reads all outputs, Integers included, in one fmi2GetReal call. Every
+     * other cross-type access is refused (vr_ok). */
     for (size_t i = 0; i < n; i++)
-        if (!vr_ok(m, "fmi2GetReal", vr[i], N_REAL)) return fmi2Error;
+        if (vr_type(vr[i]) == VT_NONE) {
+            logmsg(m, fmi2Error, LOG_ERROR, "fmi2GetReal: unknown value reference %u", (unsigned)vr[i]);
+            return fmi2Error;
+        }
     update_outputs(m);
-    for (size_t i = 0; i < n; i++) value[i] = m->r[vr[i]];
+    for (size_t i = 0; i < n; i++) {
+        switch (vr_type(vr[i])) {
+        case VT_INTEGER: value[i] = (fmi2Real)m->iv[IV(vr[i])]; break;
+        case VT_BOOLEAN: value[i] = m->bv[BV(vr[i])] ? 1.0 : 0.0; break;
+        default: value[i] = m->r[vr[i]]; break;
+        }
+    }
     return fmi2OK;
 }
 
@@ -512,8 +556,8 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!check_state(m, "fmi2GetInteger", ST_ANY)) return fmi2Error;
     if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetInteger: null array");
     for (size_t i = 0; i < n; i++) {
-        if (!vr_ok(m, "fmi2GetInteger", vr[i], N_INTEGER)) return fmi2Error;
-        value[i] = m->iv[vr[i]];
+        if (!vr_ok(m, "fmi2GetInteger", vr[i], VT_INTEGER)) return fmi2Error;
+        value[i] = m->iv[IV(vr[i])];
     }
     return fmi2OK;
 }
@@ -523,8 +567,8 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!check_state(m, "fmi2GetBoolean", ST_ANY)) return fmi2Error;
     if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetBoolean: null array");
     for (size_t i = 0; i < n; i++) {
-        if (!vr_ok(m, "fmi2GetBoolean", vr[i], N_BOOLEAN)) return fmi2Error;
-        value[i] = m->bv[vr[i]];
+        if (!vr_ok(m, "fmi2GetBoolean", vr[i], VT_BOOLEAN)) return fmi2Error;
+        value[i] = m->bv[BV(vr[i])];
     }
     return fmi2OK;
 }
@@ -546,7 +590,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     /* check everything first: a refused call changes nothing */
     for (size_t i = 0; i < n; i++) {
         int kind;
-        if (!vr_ok(m, "fmi2SetReal", vr[i], N_REAL)) return fmi2Error;
+        if (!vr_ok(m, "fmi2SetReal", vr[i], VT_REAL)) return fmi2Error;
         kind = REAL_KIND[vr[i]];
         if (kind == KIND_STATE && m->type == fmi2ModelExchange && (m->mode & (ST_EVENT | ST_CONT))) {
             /* accepted as fmi2SetContinuousStates would be: CasADi's FMU import (DaeBuilder)
@@ -576,8 +620,8 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!check_state(m, "fmi2SetInteger", ST_ANY)) return fmi2Error;
     for (size_t i = 0; i < n; i++) {
         if (!vr) return FAIL(m, "fmi2SetInteger: null array");
-        if (!vr_ok(m, "fmi2SetInteger", vr[i], N_INTEGER)) return fmi2Error;
-        return FAIL(m, "fmi2SetInteger: %s is an output and cannot be set", INTEGER_NAME[vr[i]]);
+        if (!vr_ok(m, "fmi2SetInteger", vr[i], VT_INTEGER)) return fmi2Error;
+        return FAIL(m, "fmi2SetInteger: %s is an output and cannot be set", INTEGER_NAME[IV(vr[i])]);
     }
     return fmi2OK;
 }
@@ -587,11 +631,11 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!check_state(m, "fmi2SetBoolean", ST_ANY)) return fmi2Error;
     if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2SetBoolean: null array");
     for (size_t i = 0; i < n; i++) {
-        if (!vr_ok(m, "fmi2SetBoolean", vr[i], N_BOOLEAN)) return fmi2Error;
+        if (!vr_ok(m, "fmi2SetBoolean", vr[i], VT_BOOLEAN)) return fmi2Error;
         if (!(m->mode & (ST_INSTANTIATED | ST_INIT)))
-            return FAIL(m, "fmi2SetBoolean: %s can only be set before initialization ends", BOOLEAN_NAME[vr[i]]);
+            return FAIL(m, "fmi2SetBoolean: %s can only be set before initialization ends", BOOLEAN_NAME[BV(vr[i])]);
     }
-    for (size_t i = 0; i < n; i++) m->bv[vr[i]] = value[i] ? fmi2True : fmi2False;
+    for (size_t i = 0; i < n; i++) m->bv[BV(vr[i])] = value[i] ? fmi2True : fmi2False;
     m->outputs_dirty = 1;
     m->vectors_dirty = 1;
     return fmi2OK;

@@ -207,8 +207,8 @@ static void cs_cycle(int k) {
     const fmi2Real phi = 0.01 + 1e-4 * (k % 5), tol = 1e-9;
     fmi2Component c = fmi2Instantiate("cycle", fmi2CoSimulation, MODEL_GUID, "", &callbacks, fmi2False, k % 2);
     fmi2FMUstate s1 = NULL, s2 = NULL;
-    fmi2Real t = 0, h = 0.05, y1, y2, y3, bad = NAN;
-    fmi2Integer count = 0;
+    fmi2Real t = 0, h = 0.05, y1, y2, y3, bad = NAN, count_real = -1;
+    fmi2Integer count = 0, not_int = 0;
     size_t size = 0;
     fmi2Byte *bytes;
     long errors_before;
@@ -226,6 +226,8 @@ static void cs_cycle(int k) {
     }
     OK(fmi2GetInteger(c, &count_vr, 1, &count));
     EXPECT(count == 1, "%d heel strikes by t = 1.5 s", (int)count);
+    OK(fmi2GetReal(c, &count_vr, 1, &count_real)); /* any variable reads as a Real */
+    EXPECT(count_real == 1.0, "step_count read as a Real: %g", count_real);
     /* FMU state: save, step, restore, step again: the same result */
     OK(fmi2GetFMUstate(c, &s1));
     OK(fmi2DoStep(c, t, h, fmi2True));
@@ -252,9 +254,10 @@ static void cs_cycle(int k) {
     errors_before = n_errors_logged;
     EXPECT(fmi2SetReal(c, &phi_vr, 1, &phi) == fmi2Error, "phi set after initialization");
     EXPECT(fmi2DoStep(c, t + 1.0, h, fmi2True) == fmi2Error, "doStep from the wrong time");
+    EXPECT(fmi2GetInteger(c, &tol_vr, 1, &not_int) == fmi2Error, "a Real read as an Integer");
     OK(fmi2DoStep(c, t + h, h, fmi2True));
     pthread_mutex_lock(&lock);
-    EXPECT(n_errors_logged == errors_before + 2, "%ld error messages for 2 errors", n_errors_logged - errors_before);
+    EXPECT(n_errors_logged == errors_before + 3, "%ld error messages for 3 errors", n_errors_logged - errors_before);
     pthread_mutex_unlock(&lock);
     /* reset and a second, shorter run on the same instance */
     OK(fmi2Reset(c));

@@ -138,6 +138,16 @@ def test_casadi_outputs_and_event_indicators(casadi_import, table):
         assert z_fall == pytest.approx(z_ref[1], abs=1e-12)
 
 
+def test_casadi_reads_integer_outputs_by_their_own_value_reference(casadi_import):
+    """CasADi 3.8 reads every output, Integers included, with fmi2GetReal. With value references
+    unique across types it gets the Integer's own value (it got m = 5, m_T = 10 when Integer 0
+    and Real 0 shared a value reference)."""
+    x, u = _random_points(1, seed=5)
+    y = casadi_import.output(x[0], u[0])
+    assert y["step_count"] == 0.0   # no step in an instance that only evaluates the model
+    assert y["rhs_evaluations"] == y["solver_steps"] == y["rejected_steps"] == 0.0
+
+
 def test_casadi_heel_strike_times_match_fmpy(fmu_path, sim):
     pytest.importorskip("casadi")
     from pvpdw_cosim.export.importers import casadi_walk

@@ -98,9 +98,17 @@ def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, mo
         "enum { " + ", ".join(f"KIND_{k.upper()}" for k in KINDS) + " };",
         "",
     ]
-    for v in reals:
-        lines.append(f"#define VR_{_c_ident(v.name)} {v.value_reference}")
-    for v in ints + bools:
+    # value references are unique across types: Reals 0 .. N_REAL - 1, then the Integers,
+    # then the Booleans, each a contiguous block (model.variables.load)
+    int_base, bool_base = len(reals), len(reals) + len(ints)
+    for block, base in ((reals, 0), (ints, int_base), (bools, bool_base)):
+        if sorted(v.value_reference for v in block) != list(range(base, base + len(block))):
+            raise ValueError("value references are not one contiguous block per type")
+    lines += [f"#define VR_INTEGER_BASE {int_base}", f"#define VR_BOOLEAN_BASE {bool_base}",
+              "#define N_VR (VR_BOOLEAN_BASE + N_BOOLEAN)", ""]
+    ints.sort(key=lambda v: v.value_reference)
+    bools.sort(key=lambda v: v.value_reference)
+    for v in reals + ints + bools:
         lines.append(f"#define VR_{_c_ident(v.name)} {v.value_reference}")
     lines.append("")
 

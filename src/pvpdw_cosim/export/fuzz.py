@@ -142,7 +142,11 @@ class Fuzzer:
             self.fn[name] = f
         self.vars = md.modelVariables
         self.n = {t: sum(1 for v in md.modelVariables if v.type == t) for t in ("Real", "Integer", "Boolean", "String")}
+        # value references are unique across types: each type has a block of its own
+        self.vrs = {t: [v.valueReference for v in md.modelVariables if v.type == t] for t in self.n}
+        self.n_vars = len(md.modelVariables)
         self.reals = [v for v in md.modelVariables if v.type == "Real"]
+        self.real_by_vr = {v.valueReference: v for v in self.reals}
         self.states_vr = [d.variable.derivative.valueReference for d in md.derivatives]
         self.der_vr = [d.variable.valueReference for d in md.derivatives]
         self.nx = len(md.derivatives)
@@ -219,23 +223,28 @@ class Fuzzer:
         r = self.rng.random()
         if r < 0.3:
             return self.rng.choice(EXTREME)
-        if r < 0.5 or vr is None or vr >= len(self.reals):
+        if r < 0.5 or vr not in self.real_by_vr:
             return self.rng.gauss(0, 1) * 10 ** self.rng.uniform(-3, 3)
-        start = self.reals[vr].start
+        start = self.real_by_vr[vr].start
         base = float(start) if start not in (None, "") else 0.0
         return base * (1 + self.rng.gauss(0, 0.05)) + self.rng.gauss(0, 1e-3)
 
     def vr_list(self, count: int, kind: str = "Real") -> list[int]:
-        n = self.n[kind]
+        """Value references for a call on `kind`: mostly of that type, some of another type
+        and some unknown ones."""
+        own = self.vrs[kind]
+        other = [vr for t, vrs in self.vrs.items() if t != kind for vr in vrs]
         out = []
         for _ in range(count):
             r = self.rng.random()
-            if r < 0.8 and n:
-                out.append(self.rng.randrange(n))
+            if r < 0.75 and own:
+                out.append(self.rng.choice(own))
+            elif r < 0.82 and other:
+                out.append(self.rng.choice(other))
             elif r < 0.9:
-                out.append(n + self.rng.randrange(100))
+                out.append(self.n_vars + self.rng.randrange(100))
             else:
-                out.append(self.rng.choice([0xFFFFFFFF, 0x7FFFFFFF, 0x80000000, n]))
+                out.append(self.rng.choice([0xFFFFFFFF, 0x7FFFFFFF, 0x80000000, self.n_vars]))
         return out
 
     def pick(self) -> Instance | None:

@@ -1,0 +1,136 @@
+"""Reliability of the FMI layer (issue 10): outputs finite at all times, value references
+unique across types, one tolerance rule, zero-length steps refused, clear instantiation and
+fall messages. Each test is named for the case it guards."""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import zipfile
+from ctypes import c_double
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Model, FMU2Slave
+
+from pvpdw_cosim.fmi_logging import make_callbacks, release
+
+START = {"theta1": -0.2486345211, "theta2": 0.2486345211, "dtheta1": 0.6743433248, "dtheta2": 0.6850429924}
+STEP_REALS = ("t_impact_last", "alpha_prev_last", "alpha_last", "T_last", "dX_last", "v_last", "dE_last",
+              "abs_work_last", "SR_last", "impulse_x_last", "impulse_y_last", "liftoff_speed_last",
+              "E_loss_last", "theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
+
+
+@pytest.fixture(scope="module")
+def md(fmu_path):
+    return fmpy.read_model_description(str(fmu_path))
+
+
+@pytest.fixture(scope="module")
+def unzipped(fmu_path, tmp_path_factory):
+    return fmpy.extract(str(fmu_path), str(tmp_path_factory.mktemp("fmu")))
+
+
+class Raw:
+    """A raw fmpy instance with its log messages (status, category, message) collected."""
+
+    def __init__(self, md, unzipped, cls=FMU2Slave, logging=False):
+        self.messages: list[tuple[int, str, str]] = []
+        self.cb, self.key = make_callbacks(lambda s, c, m: self.messages.append((s, c, m)))
+        self.fmu = cls(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="pvpdw_biped", instanceName="r")
+        self.fmu.instantiate(callbacks=self.cb, loggingOn=logging)
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.outputs = [v for v in md.modelVariables if v.causality == "output"]
+
+    def texts(self, status: int | None = None) -> list[str]:
+        return [m for s, _, m in self.messages if status is None or s == status]
+
+    def tol(self) -> float:
+        return self.fmu.getReal([self.vr["tol"]])[0]
+
+    def all_outputs(self) -> dict[str, float]:
+        reals = [v.name for v in self.outputs if v.type == "Real"]
+        ints = [v.name for v in self.outputs if v.type == "Integer"]
+        out = dict(zip(reals, self.fmu.getReal([self.vr[n] for n in reals])))
+        out.update(zip(ints, self.fmu.getInteger([self.vr[n] for n in ints])))
+        return out
+
+    def init(self, **kw):
+        self.fmu.setupExperiment(**kw)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+
+    def close(self):
+        self.fmu.freeInstance()
+        release(self.key)
+
+
+@pytest.fixture
+def raw(md, unzipped):
+    made = []
+
+    def make(**kw):
+        r = Raw(md, unzipped, **kw)
+        made.append(r)
+        return r
+    yield make
+    for r in made:
+        r.close()
+
+
+# ---------------------------------------------------------------------------- 2. value references
+def test_value_references_are_unique_across_types(md):
+    vrs = [v.valueReference for v in md.modelVariables]
+    assert len(set(vrs)) == len(vrs), sorted(v for v in vrs if vrs.count(v) > 1)
+    # assigned from the table: Reals 0 .. n-1, then the Integers, then the Booleans
+    by_type = {t: sorted(v.valueReference for v in md.modelVariables if v.type == t)
+               for t in ("Real", "Integer", "Boolean")}
+    n_real, n_int = len(by_type["Real"]), len(by_type["Integer"])
+    assert by_type["Real"] == list(range(n_real))
+    assert by_type["Integer"] == list(range(n_real, n_real + n_int))
+    assert by_type["Boolean"] == list(range(n_real + n_int, len(vrs)))
+
+
+def test_reading_step_count_as_a_real_reads_step_count_not_another_variable(raw):
+    """fmi2GetReal may read any variable: with unique value references the read is unambiguous
+    and Integer values convert exactly (CasADi 3.8 reads Integer outputs this way)."""
+    r = raw()
+    r.init(startTime=0.0)
+    t = 0.0
+    for _ in range(30):
+        r.fmu.doStep(t, 0.1)
+        t += 0.1
+    n = r.fmu.getInteger([r.vr["step_count"]])[0]
+    assert n == 2
+    assert r.fmu.getReal([r.vr["step_count"]])[0] == 2.0
+    assert r.fmu.getReal([r.vr["pvpdw_on"]])[0] == 1.0
+    assert r.fmu.getReal([r.vr["rhs_evaluations"]])[0] == r.fmu.getInteger([r.vr["rhs_evaluations"]])[0] > 100
+
+
+@pytest.mark.parametrize("call,name,needle", [
+    ("getInteger", "m", "m, a Real variable, not an Integer"),
+    ("getBoolean", "step_count", "step_count, an Integer variable, not a Boolean"),
+    ("setReal", "step_count", "step_count, an Integer variable, not a Real"),
+    ("setBoolean", "tol", "tol, a Real variable, not a Boolean"),
+    ("setInteger", "pvpdw_on", "pvpdw_on, a Boolean variable, not an Integer"),
+])
+def test_other_cross_type_access_is_refused_with_a_message(raw, call, name, needle):
+    r = raw()
+    args = {"getInteger": ([r.vr[name]],), "getBoolean": ([r.vr[name]],), "setReal": ([r.vr[name]], [1.0]),
+            "setBoolean": ([r.vr[name]], [True]), "setInteger": ([r.vr[name]], [1])}[call]
+    with pytest.raises(FMICallException) as e:
+        getattr(r.fmu, call)(*args)
+    assert e.value.status == 3
+    assert any(needle in m for m in r.texts(3)), r.messages
+
+
+def test_unknown_value_references_are_refused_by_every_getter(raw, md):
+    r = raw()
+    unknown = len(md.modelVariables)
+    for call in ("getReal", "getInteger", "getBoolean"):
+        r.messages.clear()
+        with pytest.raises(FMICallException):
+            getattr(r.fmu, call)([unknown])
+        assert any(f"unknown value reference {unknown}" in m for m in r.texts(3)), (call, r.messages)
