@@ -141,10 +141,30 @@ static void set_x(Model *m, const double *x) {
     m->outputs_dirty = 1;
 }
 
-/* Derivatives and continuous outputs at the visible state. */
+/* The per-step outputs before the first heel strike (step_count = 0), so that every output is
+ * finite at all times: the start state counts as the state just after a heel strike at the
+ * start time. t_impact_last is the start time, alpha_prev_last = alpha_last = -theta1 of the
+ * start state, the *_plus outputs hold the start state, and the values of a completed step
+ * (T_last ... E_loss_last) are 0. */
+static void no_step_outputs(Model *m) {
+    double x[NX];
+    get_x(m, x);
+    for (int i = 0; i < N_STEP_REAL; i++) m->r[STEP_REAL_VR[i]] = 0.0;
+    m->r[VR_t_impact_last] = m->time;
+    m->r[VR_alpha_prev_last] = -x[0];
+    m->r[VR_alpha_last] = -x[0];
+    m->r[VR_theta1_plus] = x[0];
+    m->r[VR_theta2_plus] = x[1];
+    m->r[VR_dtheta1_plus] = x[2];
+    m->r[VR_dtheta2_plus] = x[3];
+}
+
+/* Derivatives and continuous outputs at the visible state; before initialization ends also
+ * the per-step outputs, which follow the start values set so far. */
 static void update_outputs(Model *m) {
     double x[NX], xdot[NX], y[N_OUTPUTS];
     if (!m->outputs_dirty) return;
+    if (m->mode & (ST_INSTANTIATED | ST_INIT)) no_step_outputs(m);
     get_x(m, x);
     ode(m, x, xdot);
     m->arg[0] = x; m->arg[1] = inputs(m); m->arg[2] = params(m); m->arg[3] = &m->x_foot;
@@ -355,11 +375,11 @@ static fmi2Status cs_advance(Model *m, double target) {
 /* ------------------------------------------------------------------ instance set-up */
 static void set_defaults(Model *m) {
     for (int i = 0; i < N_REAL; i++) m->r[i] = REAL_START[i];
-    for (int i = 0; i < N_STEP_REAL; i++) m->r[STEP_REAL_VR[i]] = NAN; /* no step yet */
     for (int i = 0; i < N_INTEGER; i++) m->iv[i] = 0;
     for (int i = 0; i < N_BOOLEAN; i++) m->bv[i] = BOOLEAN_START[i];
     m->time = 0;
     m->x_foot = 0;
+    no_step_outputs(m); /* no step yet: finite values, step_count = 0 says so */
     m->outputs_dirty = 1;
     m->vectors_dirty = 1;
     m->terminate_requested = 0;
@@ -373,10 +393,7 @@ static void begin_first_step(Model *m) {
     get_x(m, x);
     m->t_step_start = m->time;
     m->alpha_prev = -x[0];
-    m->r[VR_theta1_plus] = x[0];
-    m->r[VR_theta2_plus] = x[1];
-    m->r[VR_dtheta1_plus] = x[2];
-    m->r[VR_dtheta2_plus] = x[3];
+    no_step_outputs(m);
     m->outputs_dirty = 1;
     m->ig.valid = 0;
 }
@@ -458,6 +475,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real
         m->vectors_dirty = 1;
     }
     m->time = t0;
+    m->outputs_dirty = 1; /* t_impact_last follows the start time */
     return fmi2OK;
 }
 

@@ -52,7 +52,11 @@ def test_csv_follows_the_rules(reference):
     # the gait walks through the reference: heel strikes every ~1.27 s
     assert ref["step_count"][-1] == 7
     first = int(np.argmax(ref["step_count"] > 0))
-    assert np.all(np.isnan(ref["alpha_last"][:first])) and not np.any(np.isnan(ref["alpha_last"][first:]))
+    # every output is finite at every point (OMSimulator refuses NaN); before the first strike
+    # the step outputs describe the start state and step_count = 0 says no step has ended
+    assert all(np.all(np.isfinite(ref[n])) for n in outputs), [n for n in outputs if not np.all(np.isfinite(ref[n]))]
+    assert np.all(ref["alpha_last"][:first] == -ref["theta1_plus"][0]) and np.all(ref["T_last"][:first] == 0)
+    assert np.all(ref["T_last"][first:] > 1.0)
 
 
 def test_fmpy_resimulation_reproduces_the_csv(reference):

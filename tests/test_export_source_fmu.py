@@ -101,5 +101,5 @@ def test_rebuilt_fmu_model_exchange_through_fmpy(rebuilt, sim):
                             relative_tolerance=1e-8, output=["step_count", "t_impact_last"], validate=False)
     ref = sim.run_steps(2)
     assert res["step_count"][-1] == 2
-    t_me = np.unique(res["t_impact_last"][~np.isnan(res["t_impact_last"])])
+    t_me = np.unique(res["t_impact_last"][res["step_count"] > 0])
     assert np.max(np.abs(t_me - ref.column("t_impact"))) < 1e-5

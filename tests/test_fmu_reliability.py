@@ -80,6 +80,56 @@ def raw(md, unzipped):
         r.close()
 
 
+# ---------------------------------------------------------------------------- 1. finite outputs
+def test_per_step_outputs_are_finite_before_the_first_heel_strike(raw):
+    """Before any heel strike every output is finite (OMSimulator treats NaN as an error):
+    t_impact_last is the start time, alpha_last = alpha_prev_last = -theta1 of the start state,
+    the *_plus outputs the start state, the step values 0, and step_count = 0 says so."""
+    r = raw()
+    r.fmu.setReal([r.vr["theta1"], r.vr["theta2"]], [-0.25, 0.25])
+    r.fmu.setupExperiment(startTime=2.0)
+    before = r.all_outputs()                              # instantiated, start values set
+    assert all(math.isfinite(v) for v in before.values()), {k: v for k, v in before.items() if not math.isfinite(v)}
+    r.fmu.enterInitializationMode()
+    r.fmu.exitInitializationMode()
+    out = r.all_outputs()
+    assert all(math.isfinite(v) for v in out.values()), {k: v for k, v in out.items() if not math.isfinite(v)}
+    assert out["step_count"] == 0
+    assert out["t_impact_last"] == 2.0
+    assert out["alpha_last"] == out["alpha_prev_last"] == 0.25
+    assert (out["theta1_plus"], out["theta2_plus"]) == (-0.25, 0.25)
+    for name in STEP_REALS[3:13]:
+        assert out[name] == 0.0, name
+
+
+@pytest.mark.parametrize("fmi_type", ["CoSimulation", "ModelExchange"])
+def test_all_outputs_are_finite_at_every_communication_point(fmu_path, md, fmi_type):
+    names = [v.name for v in md.modelVariables if v.causality == "output"]
+    res = fmpy.simulate_fmu(str(fmu_path), fmi_type=fmi_type, stop_time=3.0, output_interval=0.01,
+                            output=names, validate=False)
+    assert res["step_count"][0] == 0 and res["step_count"][-1] == 2   # before and after strikes
+    bad = [n for n in names if not np.all(np.isfinite(res[n]))]
+    assert not bad, bad
+    first = int(np.argmax(res["step_count"] > 0))
+    assert np.all(res["t_impact_last"][:first] == 0.0)
+    assert np.all(res["alpha_last"][:first] == -START["theta1"])
+    assert np.all(res["T_last"][:first] == 0.0) and np.all(res["T_last"][first:] > 1.0)
+
+
+def test_fmi2_reset_restores_finite_start_step_outputs(raw):
+    r = raw()
+    r.init(startTime=0.0)
+    t = 0.0
+    for _ in range(20):
+        r.fmu.doStep(t, 0.1)
+        t += 0.1
+    assert r.all_outputs()["step_count"] == 1
+    r.fmu.reset()
+    out = r.all_outputs()
+    assert out["step_count"] == 0 and out["T_last"] == 0.0 and out["t_impact_last"] == 0.0
+    assert all(math.isfinite(v) for v in out.values())
+
+
 # ---------------------------------------------------------------------------- 2. value references
 def test_value_references_are_unique_across_types(md):
     vrs = [v.valueReference for v in md.modelVariables]

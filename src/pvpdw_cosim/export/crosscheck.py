@@ -8,8 +8,9 @@ The format follows the rules of the FMI Cross-Check (github.com/modelica/fmi-cro
   then every output of the FMU, one row per communication point.
 
 `<model>` is the FMU's file name without `.fmu`. The reference is a co-simulation run through
-fmpy from the FMU's start values (the Table I gait). Step outputs (`*_last`, `*_plus`) have no
-value before the first heel strike; the FMU reports NaN there and the CSV holds `nan`.
+fmpy from the FMU's start values (the Table I gait). Every value is finite: before the first
+heel strike (step_count = 0) the step outputs describe the start state (t_impact_last = the
+start time, alpha_last = alpha_prev_last = -theta1, `*_plus` = the start state, the others 0).
 """
 from __future__ import annotations
 
