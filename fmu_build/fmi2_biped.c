@@ -57,6 +57,9 @@ typedef struct {
     double pv[N_PARAMS], uv[N_INPUTS];
     int terminate_requested;
     double last_successful_time;
+    int tol_explicit;          /* tol was set by fmi2SetReal: it wins over the importer's tolerance */
+    int tol_importer_defined;  /* fmi2SetupExperiment came with toleranceDefined */
+    double tol_importer;       /* that tolerance, clamped to tol's valid range */
     Integrator ig;
     /* ---- not part of the FMU state */
     char instance_name[128];
@@ -384,6 +387,9 @@ static void set_defaults(Model *m) {
     m->vectors_dirty = 1;
     m->terminate_requested = 0;
     m->last_successful_time = 0;
+    m->tol_explicit = 0;
+    m->tol_importer_defined = 0;
+    m->tol_importer = 0;
     memset(&m->ig, 0, sizeof m->ig);
 }
 
@@ -462,21 +468,50 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n,
     return fmi2OK;
 }
 
+/* The tolerance rule. The co-simulation solver's tolerance is the parameter tol. A tol set by
+ * fmi2SetReal wins over the tolerance an importer passes to fmi2SetupExperiment, whichever
+ * call comes first; without one the importer's tolerance is used, clamped to tol's valid
+ * range [REAL_MIN, REAL_MAX] (fmi2Warning when it is clamped); without either, tol keeps its
+ * start value. The flags are part of the FMU state and fmi2Reset clears them. */
+static void apply_tolerance_rule(Model *m) {
+    if (!m->tol_explicit && m->tol_importer_defined) {
+        m->r[VR_tol] = m->tol_importer;
+        m->vectors_dirty = 1;
+    }
+}
+
+static const char *tolerance_source(const Model *m) {
+    if (m->tol_explicit) return "set by fmi2SetReal";
+    if (m->tol_importer_defined) return "the importer's tolerance from fmi2SetupExperiment";
+    return "the start value of tol";
+}
+
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real t0,
                                fmi2Boolean stopDefined, fmi2Real tStop) {
     Model *m = (Model *)c;
-    char buf[200];
+    fmi2Status status = fmi2OK;
+    double used = tol;
     if (!check_state(m, "fmi2SetupExperiment", ST_INSTANTIATED)) return fmi2Error;
     if (!isfinite(t0)) return FAIL(m, "fmi2SetupExperiment: startTime = %g is not finite", t0);
     if (stopDefined && !(tStop >= t0)) return FAIL(m, "fmi2SetupExperiment: stopTime %g before startTime %g", tStop, t0);
     if (tolDefined) {
-        if (real_check(VR_tol, tol, buf, sizeof buf)) return FAIL(m, "fmi2SetupExperiment: tolerance: %s", buf);
-        m->r[VR_tol] = tol;
-        m->vectors_dirty = 1;
+        const double lo = REAL_MIN[VR_tol], hi = REAL_MAX[VR_tol];
+        if (!isfinite(tol) || !(tol > 0))
+            return FAIL(m, "fmi2SetupExperiment: tolerance %g is not a positive finite number", tol);
+        used = fmin(fmax(tol, lo), hi);
+        if (used != tol) {
+            logmsg(m, fmi2Warning, LOG_WARNING, "fmi2SetupExperiment: tolerance %g is outside the valid range "
+                   "[%g, %g] of tol; clamped to %g%s", tol, lo, hi, used,
+                   m->tol_explicit ? " (not used: tol was set by fmi2SetReal, which wins)" : "");
+            status = fmi2Warning;
+        }
     }
+    m->tol_importer_defined = tolDefined ? 1 : 0;
+    m->tol_importer = tolDefined ? used : 0.0;
+    apply_tolerance_rule(m);
     m->time = t0;
     m->outputs_dirty = 1; /* t_impact_last follows the start time */
-    return fmi2OK;
+    return status;
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
@@ -491,6 +526,11 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     char buf[300];
     if (!check_state(m, "fmi2ExitInitializationMode", ST_INIT)) return fmi2Error;
     if (consistency_check(m, buf, sizeof buf)) return FAIL(m, "fmi2ExitInitializationMode: %s", buf);
+    if (m->tol_explicit && m->tol_importer_defined && m->tol_importer != m->r[VR_tol])
+        logmsg(m, fmi2OK, LOG_EVENTS, "tolerance: tol = %g set by fmi2SetReal wins over the importer's "
+               "tolerance %g from fmi2SetupExperiment", m->r[VR_tol], m->tol_importer);
+    else
+        logmsg(m, fmi2OK, LOG_EVENTS, "tolerance: tol = %g (%s)", m->r[VR_tol], tolerance_source(m));
     begin_first_step(m);
     m->mode = m->type == fmi2ModelExchange ? ST_EVENT : ST_STEP_DONE;
     return fmi2OK;
@@ -624,6 +664,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     }
     for (size_t i = 0; i < n; i++) {
         if (REAL_KIND[vr[i]] == KIND_INPUT && m->r[vr[i]] != value[i]) input_changed = 1;
+        if (vr[i] == VR_tol) m->tol_explicit = 1; /* wins over the importer's tolerance */
         m->r[vr[i]] = value[i];
     }
     if (input_changed) m->ig.valid = 0; /* the solver restarts from the current state */

@@ -207,7 +207,7 @@ static void cs_cycle(int k) {
     const fmi2Real phi = 0.01 + 1e-4 * (k % 5), tol = 1e-9;
     fmi2Component c = fmi2Instantiate("cycle", fmi2CoSimulation, MODEL_GUID, "", &callbacks, fmi2False, k % 2);
     fmi2FMUstate s1 = NULL, s2 = NULL;
-    fmi2Real t = 0, h = 0.05, y1, y2, y3, bad = NAN, count_real = -1;
+    fmi2Real t = 0, h = 0.05, y1, y2, y3, bad = NAN, count_real = -1, tol_used = 0;
     fmi2Integer count = 0, not_int = 0;
     size_t size = 0;
     fmi2Byte *bytes;
@@ -262,9 +262,12 @@ static void cs_cycle(int k) {
     /* reset and a second, shorter run on the same instance */
     OK(fmi2Reset(c));
     EXPECT(fmi2SetReal(c, &tol_vr, 1, &bad) == fmi2Error, "NaN tolerance accepted");
-    OK(fmi2SetupExperiment(c, fmi2False, 0, 0.0, fmi2False, 0));
+    /* the importer's tolerance, clamped to tol's range, is used: reset cleared the set tol */
+    EXPECT(fmi2SetupExperiment(c, fmi2True, 1.0, 0.0, fmi2False, 0) == fmi2Warning, "tolerance 1 not clamped");
     OK(fmi2EnterInitializationMode(c));
     OK(fmi2ExitInitializationMode(c));
+    OK(fmi2GetReal(c, &tol_vr, 1, &tol_used));
+    EXPECT(tol_used == 1e-2, "tolerance after reset %g, not the clamped 1e-2", tol_used);
     OK(fmi2DoStep(c, 0.0, 0.3, fmi2False));
     OK(fmi2Terminate(c));
     fmi2FreeInstance(c);

@@ -184,3 +184,88 @@ def test_unknown_value_references_are_refused_by_every_getter(raw, md):
         with pytest.raises(FMICallException):
             getattr(r.fmu, call)([unknown])
         assert any(f"unknown value reference {unknown}" in m for m in r.texts(3)), (call, r.messages)
+
+
+# ---------------------------------------------------------------------------- 3. tolerance rule
+def test_tol_set_before_setup_experiment_wins_over_the_importers_tolerance(raw):
+    r = raw(logging=True)
+    r.fmu.setReal([r.vr["tol"]], [1e-12])
+    r.fmu.setupExperiment(tolerance=1e-9, startTime=0.0)     # as fmipp does
+    r.fmu.enterInitializationMode()
+    r.fmu.exitInitializationMode()
+    assert r.tol() == 1e-12
+    assert any("tol = 1e-12 set by fmi2SetReal wins over the importer's tolerance 1e-09" in m
+               for s, c, m in r.messages if c == "logEvents"), r.messages
+
+
+def test_tol_set_after_setup_experiment_wins_over_the_importers_tolerance(raw):
+    r = raw()
+    r.fmu.setupExperiment(tolerance=1e-9, startTime=0.0)
+    r.fmu.enterInitializationMode()
+    r.fmu.setReal([r.vr["tol"]], [1e-12])
+    r.fmu.exitInitializationMode()
+    assert r.tol() == 1e-12
+    assert not r.messages   # the decision is logged only with logging on
+
+
+def test_importers_tolerance_is_used_when_tol_was_not_set(raw):
+    r = raw(logging=True)
+    r.init(tolerance=1e-4, startTime=0.0)                   # OMSimulator's default
+    assert r.tol() == 1e-4
+    assert any("tol = 0.0001 (the importer's tolerance" in m for m in r.texts(0)), r.messages
+    plain = raw(logging=True)
+    plain.init(startTime=0.0)
+    assert plain.tol() == 1e-10
+    assert any("start value of tol" in m for m in plain.texts(0)), plain.messages
+
+
+@pytest.mark.parametrize("given,used", [(0.5, 1e-2), (1e-20, 1e-14)])
+def test_importers_tolerance_outside_the_valid_range_is_clamped_with_a_warning(raw, given, used):
+    r = raw()                                                # warnings come also with logging off
+    status = r.fmu.setupExperiment(tolerance=given, startTime=0.0)
+    assert status == 1                                       # fmi2Warning
+    assert any("clamped to" in m and "tolerance" in m for m in r.texts(1)), r.messages
+    r.fmu.enterInitializationMode()
+    r.fmu.exitInitializationMode()
+    assert r.tol() == used
+
+
+@pytest.mark.parametrize("given", [0.0, -1e-6, float("nan"), float("inf")])
+def test_a_tolerance_that_is_no_tolerance_is_refused(raw, given):
+    r = raw()
+    with pytest.raises(FMICallException) as e:
+        r.fmu.setupExperiment(tolerance=given, startTime=0.0)
+    assert e.value.status == 3
+    assert any("not a positive finite number" in m for m in r.texts(3)), r.messages
+
+
+def test_fmi2_reset_clears_the_explicitly_set_tol(raw):
+    r = raw()
+    r.fmu.setReal([r.vr["tol"]], [1e-12])
+    r.fmu.reset()
+    r.init(tolerance=1e-7, startTime=0.0)
+    assert r.tol() == 1e-7
+
+
+def test_the_explicitly_set_flag_is_part_of_the_fmu_state(raw):
+    r = raw()
+    r.fmu.setReal([r.vr["tol"]], [1e-12])
+    state = r.fmu.getFMUstate()
+    blob = r.fmu.serializeFMUstate(state)
+    r.fmu.reset()
+    r.fmu.setFMUstate(r.fmu.deSerializeFMUstate(blob))
+    r.init(tolerance=1e-7, startTime=0.0)
+    assert r.tol() == 1e-12
+    r.fmu.freeFMUstate(state)
+
+
+def test_simulate_fmu_relative_tolerance_is_honoured_when_tol_was_not_set(fmu_path):
+    kw = dict(fmi_type="CoSimulation", stop_time=2.0, output_interval=0.1, validate=False,
+              output=["tol", "rhs_evaluations", "t_impact_last"])
+    by_importer = fmpy.simulate_fmu(str(fmu_path), relative_tolerance=1e-6, **kw)
+    by_tol = fmpy.simulate_fmu(str(fmu_path), start_values={"tol": 1e-6}, **kw)
+    default = fmpy.simulate_fmu(str(fmu_path), **kw)
+    both = fmpy.simulate_fmu(str(fmu_path), relative_tolerance=1e-6, start_values={"tol": 1e-11}, **kw)
+    assert by_importer["tol"][-1] == 1e-6 and default["tol"][-1] == 1e-10 and both["tol"][-1] == 1e-11
+    assert np.array_equal(by_importer["rhs_evaluations"], by_tol["rhs_evaluations"])
+    assert by_importer["rhs_evaluations"][-1] < default["rhs_evaluations"][-1]
