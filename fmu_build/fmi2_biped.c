@@ -985,11 +985,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real tc, fmi2Real h, fmi2Boolean noSe
     (void)noSetPrior;
     if (!check_state(m, "fmi2DoStep", ST_STEP_DONE)) return fmi2Error;
     if (m->type != fmi2CoSimulation) return FAIL(m, "fmi2DoStep: instance is not a co-simulation instance");
-    if (!isfinite(tc) || !isfinite(h) || h < 0)
-        return FAIL(m, "fmi2DoStep: communication step from %g with size %g is not a finite forward step", tc, h);
+    /* FMI 2.0, fmi2DoStep: communicationStepSize "must be > 0.0"; an illegal argument is fmi2Error */
+    if (!isfinite(h) || !(h > 0))
+        return FAIL(m, "fmi2DoStep: communicationStepSize = %g must be a finite number > 0 (FMI 2.0)", h);
+    if (!isfinite(tc))
+        return FAIL(m, "fmi2DoStep: currentCommunicationPoint = %g is not finite", tc);
     if (fabs(tc - m->time) > 1e-9 * fmax(1.0, fabs(m->time)))
         return FAIL(m, "fmi2DoStep: currentCommunicationPoint %.17g differs from the FMU's time %.17g", tc, m->time);
-    if (h == 0) return fmi2OK;
     {
         fmi2Status status = cs_advance(m, m->time + h);
         update_counters(m);

@@ -254,10 +254,11 @@ static void cs_cycle(int k) {
     errors_before = n_errors_logged;
     EXPECT(fmi2SetReal(c, &phi_vr, 1, &phi) == fmi2Error, "phi set after initialization");
     EXPECT(fmi2DoStep(c, t + 1.0, h, fmi2True) == fmi2Error, "doStep from the wrong time");
+    EXPECT(fmi2DoStep(c, t, 0.0, fmi2True) == fmi2Error, "a zero-length doStep accepted");
     EXPECT(fmi2GetInteger(c, &tol_vr, 1, &not_int) == fmi2Error, "a Real read as an Integer");
     OK(fmi2DoStep(c, t + h, h, fmi2True));
     pthread_mutex_lock(&lock);
-    EXPECT(n_errors_logged == errors_before + 3, "%ld error messages for 3 errors", n_errors_logged - errors_before);
+    EXPECT(n_errors_logged == errors_before + 4, "%ld error messages for 4 errors", n_errors_logged - errors_before);
     pthread_mutex_unlock(&lock);
     /* reset and a second, shorter run on the same instance */
     OK(fmi2Reset(c));

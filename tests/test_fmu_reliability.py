@@ -269,3 +269,28 @@ def test_simulate_fmu_relative_tolerance_is_honoured_when_tol_was_not_set(fmu_pa
     assert by_importer["tol"][-1] == 1e-6 and default["tol"][-1] == 1e-10 and both["tol"][-1] == 1e-11
     assert np.array_equal(by_importer["rhs_evaluations"], by_tol["rhs_evaluations"])
     assert by_importer["rhs_evaluations"][-1] < default["rhs_evaluations"][-1]
+
+
+# ---------------------------------------------------------------------------- 4. zero-length step
+def test_zero_length_do_step_is_an_error_naming_the_step_size(raw):
+    r = raw()
+    r.init(startTime=0.0)
+    for h in (0.0, -0.1):
+        r.messages.clear()
+        with pytest.raises(FMICallException) as e:
+            r.fmu.doStep(0.0, h)
+        assert e.value.status == 3
+        assert any("communicationStepSize" in m and "> 0" in m for m in r.texts(3)), r.messages
+    r.fmu.doStep(0.0, 0.1)                                   # still usable
+
+
+def test_simulate_fmu_with_output_interval_zero_ends_with_an_error(fmu_path):
+    code = ("import fmpy, sys; fmpy.simulate_fmu(sys.argv[1], fmi_type='CoSimulation', stop_time=1, "
+            "output_interval=0, validate=False)")
+    try:
+        out = subprocess.run([sys.executable, "-c", code, str(fmu_path)], capture_output=True, text=True,
+                             timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail("fmpy.simulate_fmu(output_interval=0) did not end within 60 s")
+    assert out.returncode != 0
+    assert "communicationStepSize = 0" in out.stdout + out.stderr, out.stdout + out.stderr
