@@ -245,9 +245,46 @@ static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
     return 0;
 }
 
-static void fall_reason(const Model *m, double t, const double *x, char *reason, size_t n) {
-    snprintf(reason, n, "the biped fell at t = %.12g s (theta1 = %.6g, theta2 = %.6g rad; hip below "
-             "y_hip_min = %g m or a leg past horizontal)", t, x[0], x[1], m->r[VR_y_hip_min]);
+/* Hip height at x (the y_hip output). */
+static double hip_height(Model *m, const double *x) {
+    double y[N_OUTPUTS];
+    m->arg[0] = x; m->arg[1] = inputs(m); m->arg[2] = params(m); m->arg[3] = &m->x_foot;
+    m->res[0] = y;
+    pvpdw_outputs(m->arg, m->res, m->iw, m->w, 0);
+    return y[REAL_INDEX[VR_y_hip]];
+}
+
+/* Which of the fall conditions (the terms of biped.fall_indicator: hip above y_hip_min, each
+ * leg within pi/2 of the vertical) x violates, in words: those at or below zero, or, at a
+ * located event where the indicator is a rounding error above zero, the smallest. */
+static void fall_conditions(Model *m, const double *x, char *buf, size_t n) {
+    const double y_hip = hip_height(m, x), y_min = m->r[VR_y_hip_min];
+    const double half_pi = 1.5707963267948966;
+    const double margin[3] = {y_hip - y_min, half_pi - fabs(x[0]), half_pi - fabs(x[1])};
+    double lowest = fmin(margin[0], fmin(margin[1], margin[2]));
+    double limit = fmax(lowest, 0.0);
+    size_t used = 0;
+    buf[0] = 0;
+    for (int k = 0; k < 3 && used < n; k++) {
+        int w;
+        if (!(margin[k] <= limit)) continue;
+        if (k == 0)
+            w = snprintf(buf + used, n - used, "%sthe hip is at y_hip = %.6g m, not above y_hip_min = %g m",
+                         used ? " and " : "", y_hip, y_min);
+        else
+            w = snprintf(buf + used, n - used, "%sthe %s leg is past horizontal (|theta%d| = %.6g rad >= pi/2)",
+                         used ? " and " : "", k == 1 ? "stance" : "swing", k, fabs(x[k - 1]));
+        if (w < 0) break;
+        used += (size_t)w;
+    }
+    if (!buf[0]) snprintf(buf, n, "the fall indicator is not positive");   /* a non-finite state */
+}
+
+static void fall_reason(Model *m, double t, const double *x, char *reason, size_t n) {
+    char what[256];
+    fall_conditions(m, x, what, sizeof what);
+    snprintf(reason, n, "the biped fell at t = %.12g s: %s (theta1 = %.6g, theta2 = %.6g rad)",
+             t, what, x[0], x[1]);
 }
 
 /* ------------------------------------------------------------------ parameter checks */
@@ -273,6 +310,11 @@ static const char *consistency_check(Model *m, char *buf, size_t n) {
         snprintf(buf, n, "R = %g must be smaller than the leg length l = a + b = %g", m->r[VR_R], l);
         return buf;
     }
+    if (!(l > m->r[VR_y_hip_min])) {
+        snprintf(buf, n, "the leg length l = a + b = %g m is not above y_hip_min = %g m: the hip "
+                 "(at most l high) can never be above it, every state counts as fallen", l, m->r[VR_y_hip_min]);
+        return buf;
+    }
     get_x(m, x);
     for (int i = 0; i < NX; i++)
         if (!isfinite(x[i])) {
@@ -281,8 +323,10 @@ static const char *consistency_check(Model *m, char *buf, size_t n) {
         }
     indicators(m, x, z);
     if (!(z[1] > 0)) {
-        snprintf(buf, n, "the start state has already fallen (theta1 = %g, theta2 = %g rad: hip "
-                 "below y_hip_min or a leg past horizontal)", x[0], x[1]);
+        char what[256];
+        fall_conditions(m, x, what, sizeof what);
+        snprintf(buf, n, "the start state has already fallen: %s (theta1 = %g, theta2 = %g rad)",
+                 what, x[0], x[1]);
         return buf;
     }
     return NULL;
@@ -343,7 +387,7 @@ static void update_counters(Model *m) {
 static fmi2Status cs_advance(Model *m, double target) {
     Integrator *ig = &m->ig;
     const OdeProblem pb = problem(m);
-    char reason[256];
+    char reason[512];
     double x[NX];
     long guard_steps = 0;
     if (!ig->valid) ig_restart(m);
@@ -523,7 +567,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Model *m = (Model *)c;
-    char buf[300];
+    char buf[600];
     if (!check_state(m, "fmi2ExitInitializationMode", ST_INIT)) return fmi2Error;
     if (consistency_check(m, buf, sizeof buf)) return FAIL(m, "fmi2ExitInitializationMode: %s", buf);
     if (m->tol_explicit && m->tol_importer_defined && m->tol_importer != m->r[VR_tol])
@@ -859,7 +903,7 @@ fmi2Status fmi2EnterEventMode(fmi2Component c) {
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
     Model *m = (Model *)c;
     double x[NX], z[N_INDICATORS];
-    char reason[256];
+    char reason[512];
     if (!check_state(m, "fmi2NewDiscreteStates", ST_EVENT)) return fmi2Error;
     if (!info) return FAIL(m, "fmi2NewDiscreteStates: null eventInfo");
     memset(info, 0, sizeof *info);

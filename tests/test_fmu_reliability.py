@@ -294,3 +294,78 @@ def test_simulate_fmu_with_output_interval_zero_ends_with_an_error(fmu_path):
         pytest.fail("fmpy.simulate_fmu(output_interval=0) did not end within 60 s")
     assert out.returncode != 0
     assert "communicationStepSize = 0" in out.stdout + out.stderr, out.stdout + out.stderr
+
+
+# ---------------------------------------------------------------------------- 6. fall messages
+def _fall(raw, **start):
+    r = raw()
+    r.fmu.setReal([r.vr[k] for k in start], list(start.values()))
+    r.init(startTime=0.0)
+    t = 0.0
+    with pytest.raises(FMICallException) as e:
+        while t < 20:
+            r.fmu.doStep(t, 0.5)
+            t += 0.5
+    assert e.value.status == 2
+    return r, [m for m in r.texts(2) if "fell" in m]
+
+
+def test_fall_message_says_the_hip_fell_below_y_hip_min(raw):
+    r, msgs = _fall(raw, dtheta1=0.1, dtheta2=0.1)            # too slow: falls back, hip drops
+    assert len(msgs) == 1, r.messages
+    assert "the hip is at y_hip = 0.5 m, not above y_hip_min = 0.5 m" in msgs[0], msgs
+    assert "horizontal" not in msgs[0]
+
+
+def test_fall_message_says_which_leg_passed_horizontal(raw):
+    r, msgs = _fall(raw, dtheta1=0.1, dtheta2=0.1, y_hip_min=0.0)   # the hip stays above 0
+    assert len(msgs) == 1, r.messages
+    assert "leg is past horizontal" in msgs[0] and "= 1.5708 rad >= pi/2" in msgs[0], msgs
+    assert ("the stance leg" in msgs[0]) != ("the swing leg" in msgs[0])
+    assert "y_hip_min" not in msgs[0]
+
+
+def test_a_leg_not_longer_than_y_hip_min_is_refused_at_initialization(raw):
+    r = raw()
+    r.fmu.setReal([r.vr["a"], r.vr["b"], r.vr["R"]], [0.2, 0.2, 0.1])   # l = 0.4 <= y_hip_min = 0.5
+    r.fmu.setupExperiment(startTime=0.0)
+    r.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        r.fmu.exitInitializationMode()
+    msg = r.texts(3)[-1]
+    assert "leg length l = a + b = 0.4 m is not above y_hip_min = 0.5 m" in msg, msg
+    assert "already fallen" not in msg
+
+
+@pytest.mark.parametrize("start,needle", [
+    ({"theta1": 1.4, "theta2": -1.4}, "the hip is at y_hip = 0.418"),
+    ({"theta2": 1.7, "y_hip_min": 0.0}, "the swing leg is past horizontal (|theta2| = 1.7 rad"),
+])
+def test_a_fallen_start_state_says_which_condition(raw, start, needle):
+    r = raw()
+    r.fmu.setReal([r.vr[k] for k in start], list(start.values()))
+    r.fmu.setupExperiment(startTime=0.0)
+    r.fmu.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        r.fmu.exitInitializationMode()
+    msg = r.texts(3)[-1]
+    assert "the start state has already fallen: " in msg and needle in msg, msg
+
+
+def test_model_exchange_fall_message_says_which_condition(md, unzipped):
+    r = Raw(md, unzipped, cls=FMU2Model)
+    try:
+        r.fmu.setReal([r.vr["dtheta1"], r.vr["dtheta2"]], [0.1, 0.1])
+        r.init(startTime=0.0)
+        r.fmu.newDiscreteStates()
+        r.fmu.enterContinuousTimeMode()
+        # a state below y_hip_min, as an importer's event location would reach it
+        r.fmu.enterEventMode()
+        xs = (c_double * 6)(-1.3, 1.0, -1.0, -1.0, 0.0, 0.0)
+        r.fmu.setContinuousStates(xs, 6)
+        info = r.fmu.newDiscreteStates()
+        assert info[1]                                        # terminateSimulation
+        msg = [m for m in r.texts(1) if "fell" in m]
+        assert msg and "the hip is at y_hip = " in msg[0] and "not above y_hip_min = 0.5 m" in msg[0], r.messages
+    finally:
+        r.close()
