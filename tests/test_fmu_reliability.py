@@ -296,6 +296,23 @@ def test_simulate_fmu_with_output_interval_zero_ends_with_an_error(fmu_path):
     assert "communicationStepSize = 0" in out.stdout + out.stderr, out.stdout + out.stderr
 
 
+# ---------------------------------------------------------------------------- 5. wrong GUID
+def test_simulator_with_a_wrong_guid_names_both_guids(fmu_path, md, tmp_path):
+    from pvpdw_cosim.simulate import Simulator
+    bad = tmp_path / "wrong_guid.fmu"
+    wrong = "{00000000-1111-2222-3333-444444444444}"
+    with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(bad, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(md.guid.encode(), wrong.encode())
+            dst.writestr(item, data)
+    with pytest.raises(RuntimeError) as e:
+        Simulator(bad)
+    text = str(e.value)
+    assert "fmi2Instantiate" in text and wrong in text and md.guid in text, text
+
+
 # ---------------------------------------------------------------------------- 6. fall messages
 def _fall(raw, **start):
     r = raw()

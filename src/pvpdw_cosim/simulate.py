@@ -84,7 +84,13 @@ class Simulator:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName="pvpdw")
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
+        except Exception:   # fmpy says only "Failed to instantiate model"; the FMU says why
+            release(self._log_key)
+            shutil.rmtree(self._unzip, ignore_errors=True)
+            why = "; ".join(m for s, _, m in messages if s != 0) or "no message from the FMU"
+            raise RuntimeError(f"{self.path}: fmi2Instantiate failed: {why}") from None
         self._fresh = True
         # The per-communication-step calls go straight to the binary with buffers made once:
         # fmpy's wrappers cost more than the FMU's own work for a step (see benchmarks/).
