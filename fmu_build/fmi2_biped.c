@@ -22,6 +22,10 @@
 #include "pvpdw_model.h"
 
 #define NX N_STATES
+/* Value references are unique across types (model/variables.py): Reals 0 .. N_REAL - 1 index
+ * m->r directly, the Integers and Booleans follow in blocks of their own. */
+#define IV(vr) ((vr) - VR_INTEGER_BASE)   /* index into m->iv */
+#define BV(vr) ((vr) - VR_BOOLEAN_BASE)   /* index into m->bv */
 
 /* ------------------------------------------------------------------ instance */
 typedef enum {
@@ -53,6 +57,9 @@ typedef struct {
     double pv[N_PARAMS], uv[N_INPUTS];
     int terminate_requested;
     double last_successful_time;
+    int tol_explicit;          /* tol was set by fmi2SetReal: it wins over the importer's tolerance */
+    int tol_importer_defined;  /* fmi2SetupExperiment came with toleranceDefined */
+    double tol_importer;       /* that tolerance, clamped to tol's valid range */
     Integrator ig;
     /* ---- not part of the FMU state */
     char instance_name[128];
@@ -137,10 +144,30 @@ static void set_x(Model *m, const double *x) {
     m->outputs_dirty = 1;
 }
 
-/* Derivatives and continuous outputs at the visible state. */
+/* The per-step outputs before the first heel strike (step_count = 0), so that every output is
+ * finite at all times: the start state counts as the state just after a heel strike at the
+ * start time. t_impact_last is the start time, alpha_prev_last = alpha_last = -theta1 of the
+ * start state, the *_plus outputs hold the start state, and the values of a completed step
+ * (T_last ... E_loss_last) are 0. */
+static void no_step_outputs(Model *m) {
+    double x[NX];
+    get_x(m, x);
+    for (int i = 0; i < N_STEP_REAL; i++) m->r[STEP_REAL_VR[i]] = 0.0;
+    m->r[VR_t_impact_last] = m->time;
+    m->r[VR_alpha_prev_last] = -x[0];
+    m->r[VR_alpha_last] = -x[0];
+    m->r[VR_theta1_plus] = x[0];
+    m->r[VR_theta2_plus] = x[1];
+    m->r[VR_dtheta1_plus] = x[2];
+    m->r[VR_dtheta2_plus] = x[3];
+}
+
+/* Derivatives and continuous outputs at the visible state; before initialization ends also
+ * the per-step outputs, which follow the start values set so far. */
 static void update_outputs(Model *m) {
     double x[NX], xdot[NX], y[N_OUTPUTS];
     if (!m->outputs_dirty) return;
+    if (m->mode & (ST_INSTANTIATED | ST_INIT)) no_step_outputs(m);
     get_x(m, x);
     ode(m, x, xdot);
     m->arg[0] = x; m->arg[1] = inputs(m); m->arg[2] = params(m); m->arg[3] = &m->x_foot;
@@ -178,7 +205,7 @@ static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
         m->res[0] = &desc[0]; m->res[1] = &desc[1]; m->res[2] = &desc[2]; m->res[3] = &desc[3];
         pvpdw_descriptors(m->arg, m->res, m->iw, m->w, 0);
     }
-    m->iv[VR_step_count] += 1;
+    m->iv[IV(VR_step_count)] += 1;
     m->r[VR_t_impact_last] = t;
     m->r[VR_alpha_prev_last] = m->alpha_prev;
     m->r[VR_alpha_last] = alpha;
@@ -197,7 +224,7 @@ static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
     m->r[VR_dtheta1_plus] = xp[2];
     m->r[VR_dtheta2_plus] = xp[3];
     logmsg(m, fmi2OK, LOG_EVENTS, "heel strike %d at t = %.12g s: alpha = %.10g rad, T = %.10g s, "
-           "dX = %.10g m, SR = %.10g, impulse = (%.6g, %.6g) N s", (int)m->iv[VR_step_count], t,
+           "dX = %.10g m, SR = %.10g, impulse = (%.6g, %.6g) N s", (int)m->iv[IV(VR_step_count)], t,
            alpha, T, desc[0], desc[3], imp[0], imp[1]);
     if (!(imp[1] > 0)) {
         snprintf(reason, n, "non-physical heel strike at t = %.12g s: vertical impulse %.6g N s is not positive", t, imp[1]);
@@ -218,9 +245,46 @@ static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
     return 0;
 }
 
-static void fall_reason(const Model *m, double t, const double *x, char *reason, size_t n) {
-    snprintf(reason, n, "the biped fell at t = %.12g s (theta1 = %.6g, theta2 = %.6g rad; hip below "
-             "y_hip_min = %g m or a leg past horizontal)", t, x[0], x[1], m->r[VR_y_hip_min]);
+/* Hip height at x (the y_hip output). */
+static double hip_height(Model *m, const double *x) {
+    double y[N_OUTPUTS];
+    m->arg[0] = x; m->arg[1] = inputs(m); m->arg[2] = params(m); m->arg[3] = &m->x_foot;
+    m->res[0] = y;
+    pvpdw_outputs(m->arg, m->res, m->iw, m->w, 0);
+    return y[REAL_INDEX[VR_y_hip]];
+}
+
+/* Which of the fall conditions (the terms of biped.fall_indicator: hip above y_hip_min, each
+ * leg within pi/2 of the vertical) x violates, in words: those at or below zero, or, at a
+ * located event where the indicator is a rounding error above zero, the smallest. */
+static void fall_conditions(Model *m, const double *x, char *buf, size_t n) {
+    const double y_hip = hip_height(m, x), y_min = m->r[VR_y_hip_min];
+    const double half_pi = 1.5707963267948966;
+    const double margin[3] = {y_hip - y_min, half_pi - fabs(x[0]), half_pi - fabs(x[1])};
+    double lowest = fmin(margin[0], fmin(margin[1], margin[2]));
+    double limit = fmax(lowest, 0.0);
+    size_t used = 0;
+    buf[0] = 0;
+    for (int k = 0; k < 3 && used < n; k++) {
+        int w;
+        if (!(margin[k] <= limit)) continue;
+        if (k == 0)
+            w = snprintf(buf + used, n - used, "%sthe hip is at y_hip = %.6g m, not above y_hip_min = %g m",
+                         used ? " and " : "", y_hip, y_min);
+        else
+            w = snprintf(buf + used, n - used, "%sthe %s leg is past horizontal (|theta%d| = %.6g rad >= pi/2)",
+                         used ? " and " : "", k == 1 ? "stance" : "swing", k, fabs(x[k - 1]));
+        if (w < 0) break;
+        used += (size_t)w;
+    }
+    if (!buf[0]) snprintf(buf, n, "the fall indicator is not positive");   /* a non-finite state */
+}
+
+static void fall_reason(Model *m, double t, const double *x, char *reason, size_t n) {
+    char what[256];
+    fall_conditions(m, x, what, sizeof what);
+    snprintf(reason, n, "the biped fell at t = %.12g s: %s (theta1 = %.6g, theta2 = %.6g rad)",
+             t, what, x[0], x[1]);
 }
 
 /* ------------------------------------------------------------------ parameter checks */
@@ -246,6 +310,11 @@ static const char *consistency_check(Model *m, char *buf, size_t n) {
         snprintf(buf, n, "R = %g must be smaller than the leg length l = a + b = %g", m->r[VR_R], l);
         return buf;
     }
+    if (!(l > m->r[VR_y_hip_min])) {
+        snprintf(buf, n, "the leg length l = a + b = %g m is not above y_hip_min = %g m: the hip "
+                 "(at most l high) can never be above it, every state counts as fallen", l, m->r[VR_y_hip_min]);
+        return buf;
+    }
     get_x(m, x);
     for (int i = 0; i < NX; i++)
         if (!isfinite(x[i])) {
@@ -254,8 +323,10 @@ static const char *consistency_check(Model *m, char *buf, size_t n) {
         }
     indicators(m, x, z);
     if (!(z[1] > 0)) {
-        snprintf(buf, n, "the start state has already fallen (theta1 = %g, theta2 = %g rad: hip "
-                 "below y_hip_min or a leg past horizontal)", x[0], x[1]);
+        char what[256];
+        fall_conditions(m, x, what, sizeof what);
+        snprintf(buf, n, "the start state has already fallen: %s (theta1 = %g, theta2 = %g rad)",
+                 what, x[0], x[1]);
         return buf;
     }
     return NULL;
@@ -307,16 +378,16 @@ static fmi2Integer clamp_count(long n) { return n > 2147483647L ? 2147483647 : (
 
 /* Publish the solver counters as the diagnostic outputs. */
 static void update_counters(Model *m) {
-    m->iv[VR_rhs_evaluations] = clamp_count(m->ig.n_rhs);
-    m->iv[VR_solver_steps] = clamp_count(m->ig.n_steps);
-    m->iv[VR_rejected_steps] = clamp_count(m->ig.n_rejected);
+    m->iv[IV(VR_rhs_evaluations)] = clamp_count(m->ig.n_rhs);
+    m->iv[IV(VR_solver_steps)] = clamp_count(m->ig.n_steps);
+    m->iv[IV(VR_rejected_steps)] = clamp_count(m->ig.n_rejected);
 }
 
 /* Advance the co-simulation to `target`; the visible state is read off the dense output. */
 static fmi2Status cs_advance(Model *m, double target) {
     Integrator *ig = &m->ig;
     const OdeProblem pb = problem(m);
-    char reason[256];
+    char reason[512];
     double x[NX];
     long guard_steps = 0;
     if (!ig->valid) ig_restart(m);
@@ -351,15 +422,18 @@ static fmi2Status cs_advance(Model *m, double target) {
 /* ------------------------------------------------------------------ instance set-up */
 static void set_defaults(Model *m) {
     for (int i = 0; i < N_REAL; i++) m->r[i] = REAL_START[i];
-    for (int i = 0; i < N_STEP_REAL; i++) m->r[STEP_REAL_VR[i]] = NAN; /* no step yet */
     for (int i = 0; i < N_INTEGER; i++) m->iv[i] = 0;
     for (int i = 0; i < N_BOOLEAN; i++) m->bv[i] = BOOLEAN_START[i];
     m->time = 0;
     m->x_foot = 0;
+    no_step_outputs(m); /* no step yet: finite values, step_count = 0 says so */
     m->outputs_dirty = 1;
     m->vectors_dirty = 1;
     m->terminate_requested = 0;
     m->last_successful_time = 0;
+    m->tol_explicit = 0;
+    m->tol_importer_defined = 0;
+    m->tol_importer = 0;
     memset(&m->ig, 0, sizeof m->ig);
 }
 
@@ -369,10 +443,7 @@ static void begin_first_step(Model *m) {
     get_x(m, x);
     m->t_step_start = m->time;
     m->alpha_prev = -x[0];
-    m->r[VR_theta1_plus] = x[0];
-    m->r[VR_theta2_plus] = x[1];
-    m->r[VR_dtheta1_plus] = x[2];
-    m->r[VR_dtheta2_plus] = x[3];
+    no_step_outputs(m);
     m->outputs_dirty = 1;
     m->ig.valid = 0;
 }
@@ -441,20 +512,50 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n,
     return fmi2OK;
 }
 
+/* The tolerance rule. The co-simulation solver's tolerance is the parameter tol. A tol set by
+ * fmi2SetReal wins over the tolerance an importer passes to fmi2SetupExperiment, whichever
+ * call comes first; without one the importer's tolerance is used, clamped to tol's valid
+ * range [REAL_MIN, REAL_MAX] (fmi2Warning when it is clamped); without either, tol keeps its
+ * start value. The flags are part of the FMU state and fmi2Reset clears them. */
+static void apply_tolerance_rule(Model *m) {
+    if (!m->tol_explicit && m->tol_importer_defined) {
+        m->r[VR_tol] = m->tol_importer;
+        m->vectors_dirty = 1;
+    }
+}
+
+static const char *tolerance_source(const Model *m) {
+    if (m->tol_explicit) return "set by fmi2SetReal";
+    if (m->tol_importer_defined) return "the importer's tolerance from fmi2SetupExperiment";
+    return "the start value of tol";
+}
+
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real t0,
                                fmi2Boolean stopDefined, fmi2Real tStop) {
     Model *m = (Model *)c;
-    char buf[200];
+    fmi2Status status = fmi2OK;
+    double used = tol;
     if (!check_state(m, "fmi2SetupExperiment", ST_INSTANTIATED)) return fmi2Error;
     if (!isfinite(t0)) return FAIL(m, "fmi2SetupExperiment: startTime = %g is not finite", t0);
     if (stopDefined && !(tStop >= t0)) return FAIL(m, "fmi2SetupExperiment: stopTime %g before startTime %g", tStop, t0);
     if (tolDefined) {
-        if (real_check(VR_tol, tol, buf, sizeof buf)) return FAIL(m, "fmi2SetupExperiment: tolerance: %s", buf);
-        m->r[VR_tol] = tol;
-        m->vectors_dirty = 1;
+        const double lo = REAL_MIN[VR_tol], hi = REAL_MAX[VR_tol];
+        if (!isfinite(tol) || !(tol > 0))
+            return FAIL(m, "fmi2SetupExperiment: tolerance %g is not a positive finite number", tol);
+        used = fmin(fmax(tol, lo), hi);
+        if (used != tol) {
+            logmsg(m, fmi2Warning, LOG_WARNING, "fmi2SetupExperiment: tolerance %g is outside the valid range "
+                   "[%g, %g] of tol; clamped to %g%s", tol, lo, hi, used,
+                   m->tol_explicit ? " (not used: tol was set by fmi2SetReal, which wins)" : "");
+            status = fmi2Warning;
+        }
     }
+    m->tol_importer_defined = tolDefined ? 1 : 0;
+    m->tol_importer = tolDefined ? used : 0.0;
+    apply_tolerance_rule(m);
     m->time = t0;
-    return fmi2OK;
+    m->outputs_dirty = 1; /* t_impact_last follows the start time */
+    return status;
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
@@ -466,9 +567,14 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Model *m = (Model *)c;
-    char buf[300];
+    char buf[600];
     if (!check_state(m, "fmi2ExitInitializationMode", ST_INIT)) return fmi2Error;
     if (consistency_check(m, buf, sizeof buf)) return FAIL(m, "fmi2ExitInitializationMode: %s", buf);
+    if (m->tol_explicit && m->tol_importer_defined && m->tol_importer != m->r[VR_tol])
+        logmsg(m, fmi2OK, LOG_EVENTS, "tolerance: tol = %g set by fmi2SetReal wins over the importer's "
+               "tolerance %g from fmi2SetupExperiment", m->r[VR_tol], m->tol_importer);
+    else
+        logmsg(m, fmi2OK, LOG_EVENTS, "tolerance: tol = %g (%s)", m->r[VR_tol], tolerance_source(m));
     begin_first_step(m);
     m->mode = m->type == fmi2ModelExchange ? ST_EVENT : ST_STEP_DONE;
     return fmi2OK;
@@ -490,9 +596,36 @@ fmi2Status fmi2Reset(fmi2Component c) {
 }
 
 /* ------------------------------------------------------------------ FMI: getters and setters */
-static int vr_ok(Model *m, const char *fn, fmi2ValueReference vr, int n) {
-    if (vr < (fmi2ValueReference)n) return 1;
-    logmsg(m, fmi2Error, LOG_ERROR, "%s: unknown value reference %u", fn, (unsigned)vr);
+/* The FMI type of a value reference: each one names one variable of one type. */
+typedef enum { VT_REAL, VT_INTEGER, VT_BOOLEAN, VT_NONE } VarType;
+static const char *const VT_NAME[] = {"Real", "Integer", "Boolean"};
+
+static VarType vr_type(fmi2ValueReference vr) {
+    if (vr < (fmi2ValueReference)N_REAL) return VT_REAL;
+    if (vr >= (fmi2ValueReference)VR_INTEGER_BASE && vr < (fmi2ValueReference)(VR_INTEGER_BASE + N_INTEGER)) return VT_INTEGER;
+    if (vr >= (fmi2ValueReference)VR_BOOLEAN_BASE && vr < (fmi2ValueReference)(VR_BOOLEAN_BASE + N_BOOLEAN)) return VT_BOOLEAN;
+    return VT_NONE;
+}
+
+static const char *vr_name(fmi2ValueReference vr) {
+    switch (vr_type(vr)) {
+    case VT_REAL: return REAL_NAME[vr];
+    case VT_INTEGER: return INTEGER_NAME[IV(vr)];
+    case VT_BOOLEAN: return BOOLEAN_NAME[BV(vr)];
+    default: return "?";
+    }
+}
+
+/* Is vr a variable of type `want`? If not, log why (unknown, or a variable of another type). */
+static int vr_ok(Model *m, const char *fn, fmi2ValueReference vr, VarType want) {
+    VarType t = vr_type(vr);
+    if (t == want) return 1;
+    if (t == VT_NONE)
+        logmsg(m, fmi2Error, LOG_ERROR, "%s: unknown value reference %u", fn, (unsigned)vr);
+    else
+        logmsg(m, fmi2Error, LOG_ERROR, "%s: value reference %u is %s, a%s %s variable, not a%s %s (use fmi2%s%s)",
+               fn, (unsigned)vr, vr_name(vr), t == VT_INTEGER ? "n" : "", VT_NAME[t],
+               want == VT_INTEGER ? "n" : "", VT_NAME[want], strncmp(fn, "fmi2Get", 7) == 0 ? "Get" : "Set", VT_NAME[t]);
     return 0;
 }
 
@@ -500,10 +633,23 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     Model *m = (Model *)c;
     if (!check_state(m, "fmi2GetReal", ST_ANY)) return fmi2Error;
     if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetReal: null array");
+    /* Any variable can be read as a Real: value references are unique across types, so the
+     * read is unambiguous, and Integer and Boolean values convert to double exactly. CasADi's
+     * FMU import (3.8) reads all outputs, Integers included, in one fmi2GetReal call. Every
+     * other cross-type access is refused (vr_ok). */
     for (size_t i = 0; i < n; i++)
-        if (!vr_ok(m, "fmi2GetReal", vr[i], N_REAL)) return fmi2Error;
+        if (vr_type(vr[i]) == VT_NONE) {
+            logmsg(m, fmi2Error, LOG_ERROR, "fmi2GetReal: unknown value reference %u", (unsigned)vr[i]);
+            return fmi2Error;
+        }
     update_outputs(m);
-    for (size_t i = 0; i < n; i++) value[i] = m->r[vr[i]];
+    for (size_t i = 0; i < n; i++) {
+        switch (vr_type(vr[i])) {
+        case VT_INTEGER: value[i] = (fmi2Real)m->iv[IV(vr[i])]; break;
+        case VT_BOOLEAN: value[i] = m->bv[BV(vr[i])] ? 1.0 : 0.0; break;
+        default: value[i] = m->r[vr[i]]; break;
+        }
+    }
     return fmi2OK;
 }
 
@@ -512,8 +658,8 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!check_state(m, "fmi2GetInteger", ST_ANY)) return fmi2Error;
     if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetInteger: null array");
     for (size_t i = 0; i < n; i++) {
-        if (!vr_ok(m, "fmi2GetInteger", vr[i], N_INTEGER)) return fmi2Error;
-        value[i] = m->iv[vr[i]];
+        if (!vr_ok(m, "fmi2GetInteger", vr[i], VT_INTEGER)) return fmi2Error;
+        value[i] = m->iv[IV(vr[i])];
     }
     return fmi2OK;
 }
@@ -523,8 +669,8 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!check_state(m, "fmi2GetBoolean", ST_ANY)) return fmi2Error;
     if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2GetBoolean: null array");
     for (size_t i = 0; i < n; i++) {
-        if (!vr_ok(m, "fmi2GetBoolean", vr[i], N_BOOLEAN)) return fmi2Error;
-        value[i] = m->bv[vr[i]];
+        if (!vr_ok(m, "fmi2GetBoolean", vr[i], VT_BOOLEAN)) return fmi2Error;
+        value[i] = m->bv[BV(vr[i])];
     }
     return fmi2OK;
 }
@@ -546,7 +692,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     /* check everything first: a refused call changes nothing */
     for (size_t i = 0; i < n; i++) {
         int kind;
-        if (!vr_ok(m, "fmi2SetReal", vr[i], N_REAL)) return fmi2Error;
+        if (!vr_ok(m, "fmi2SetReal", vr[i], VT_REAL)) return fmi2Error;
         kind = REAL_KIND[vr[i]];
         if (kind == KIND_STATE && m->type == fmi2ModelExchange && (m->mode & (ST_EVENT | ST_CONT))) {
             /* accepted as fmi2SetContinuousStates would be: CasADi's FMU import (DaeBuilder)
@@ -562,6 +708,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     }
     for (size_t i = 0; i < n; i++) {
         if (REAL_KIND[vr[i]] == KIND_INPUT && m->r[vr[i]] != value[i]) input_changed = 1;
+        if (vr[i] == VR_tol) m->tol_explicit = 1; /* wins over the importer's tolerance */
         m->r[vr[i]] = value[i];
     }
     if (input_changed) m->ig.valid = 0; /* the solver restarts from the current state */
@@ -576,8 +723,8 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!check_state(m, "fmi2SetInteger", ST_ANY)) return fmi2Error;
     for (size_t i = 0; i < n; i++) {
         if (!vr) return FAIL(m, "fmi2SetInteger: null array");
-        if (!vr_ok(m, "fmi2SetInteger", vr[i], N_INTEGER)) return fmi2Error;
-        return FAIL(m, "fmi2SetInteger: %s is an output and cannot be set", INTEGER_NAME[vr[i]]);
+        if (!vr_ok(m, "fmi2SetInteger", vr[i], VT_INTEGER)) return fmi2Error;
+        return FAIL(m, "fmi2SetInteger: %s is an output and cannot be set", INTEGER_NAME[IV(vr[i])]);
     }
     return fmi2OK;
 }
@@ -587,11 +734,11 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!check_state(m, "fmi2SetBoolean", ST_ANY)) return fmi2Error;
     if (n > 0 && (!vr || !value)) return FAIL(m, "fmi2SetBoolean: null array");
     for (size_t i = 0; i < n; i++) {
-        if (!vr_ok(m, "fmi2SetBoolean", vr[i], N_BOOLEAN)) return fmi2Error;
+        if (!vr_ok(m, "fmi2SetBoolean", vr[i], VT_BOOLEAN)) return fmi2Error;
         if (!(m->mode & (ST_INSTANTIATED | ST_INIT)))
-            return FAIL(m, "fmi2SetBoolean: %s can only be set before initialization ends", BOOLEAN_NAME[vr[i]]);
+            return FAIL(m, "fmi2SetBoolean: %s can only be set before initialization ends", BOOLEAN_NAME[BV(vr[i])]);
     }
-    for (size_t i = 0; i < n; i++) m->bv[vr[i]] = value[i] ? fmi2True : fmi2False;
+    for (size_t i = 0; i < n; i++) m->bv[BV(vr[i])] = value[i] ? fmi2True : fmi2False;
     m->outputs_dirty = 1;
     m->vectors_dirty = 1;
     return fmi2OK;
@@ -756,7 +903,7 @@ fmi2Status fmi2EnterEventMode(fmi2Component c) {
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
     Model *m = (Model *)c;
     double x[NX], z[N_INDICATORS];
-    char reason[256];
+    char reason[512];
     if (!check_state(m, "fmi2NewDiscreteStates", ST_EVENT)) return fmi2Error;
     if (!info) return FAIL(m, "fmi2NewDiscreteStates: null eventInfo");
     memset(info, 0, sizeof *info);
@@ -882,11 +1029,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real tc, fmi2Real h, fmi2Boolean noSe
     (void)noSetPrior;
     if (!check_state(m, "fmi2DoStep", ST_STEP_DONE)) return fmi2Error;
     if (m->type != fmi2CoSimulation) return FAIL(m, "fmi2DoStep: instance is not a co-simulation instance");
-    if (!isfinite(tc) || !isfinite(h) || h < 0)
-        return FAIL(m, "fmi2DoStep: communication step from %g with size %g is not a finite forward step", tc, h);
+    /* FMI 2.0, fmi2DoStep: communicationStepSize "must be > 0.0"; an illegal argument is fmi2Error */
+    if (!isfinite(h) || !(h > 0))
+        return FAIL(m, "fmi2DoStep: communicationStepSize = %g must be a finite number > 0 (FMI 2.0)", h);
+    if (!isfinite(tc))
+        return FAIL(m, "fmi2DoStep: currentCommunicationPoint = %g is not finite", tc);
     if (fabs(tc - m->time) > 1e-9 * fmax(1.0, fabs(m->time)))
         return FAIL(m, "fmi2DoStep: currentCommunicationPoint %.17g differs from the FMU's time %.17g", tc, m->time);
-    if (h == 0) return fmi2OK;
     {
         fmi2Status status = cs_advance(m, m->time + h);
         update_counters(m);
