@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "pvpdw_cosim"
 LAYERS = {
     "model": 0,
-    "errors": 1, "params": 1, "cycle": 1, "records": 1, "progress": 1,
+    "errors": 1, "params": 1, "cycle": 1, "records": 1, "progress": 1, "cache": 1,
     "fmu": 2, "fmi_logging": 2,
     "simulate": 3,
     "steady": 4, "periodic": 4,

@@ -20,3 +20,29 @@ def cycle_values(steps: Sequence[Mapping], p: Mapping[str, float]) -> dict[str, 
     return {"cycle_steps": len(steps), "cycle_T": T, "cycle_dX": dX, "cycle_v": dX / T,
             "cycle_dE": sum(float(s["dE"]) for s in steps), "cycle_abs_work": work,
             "cycle_SR": work / (total_mass(p) * float(p["g"]) * dX)}
+
+
+MIN_ALPHA = 1e-3        # rad: half inter-leg angle below which the biped is at rest, not walking
+MIN_BALANCE = -0.01     # restored minus lost energy over a window, relative to the loss
+
+
+def not_a_gait(steps: Sequence[Mapping], settled: bool) -> str | None:
+    """Why the steps are no gait, or None. Steps shorter than MIN_ALPHA (about 2 mm) are the
+    biped coming to rest; and a motion that has not settled, whose steps shrink one after the
+    other while the heel strikes take more energy than the control restores (by more than
+    1 %), is a walk dying out. Both happen without energy input (phi = 0), where the paper's
+    gaits do not exist."""
+    if not steps:
+        return None
+    alpha = min(min(float(s["alpha"]), float(s["alpha_prev"])) for s in steps)
+    if alpha < MIN_ALPHA:
+        return (f"no gait: the steps have shrunk to alpha = {alpha:.3g} rad (below {MIN_ALPHA:g} rad): "
+                "the biped is at rest, not walking")
+    lost = sum(float(s["E_loss"]) for s in steps)
+    restored = sum(float(s["dE"]) for s in steps)
+    alphas = [float(s["alpha"]) for s in steps]
+    shrinking = len(alphas) > 2 and all(b < a for a, b in zip(alphas, alphas[1:]))
+    if not settled and shrinking and lost > 0 and (restored - lost) / lost < MIN_BALANCE:
+        return (f"no gait: the walk is dying out (the control restores {100 * restored / lost:.1f} % "
+                "of the energy the heel strikes take)")
+    return None

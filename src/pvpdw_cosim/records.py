@@ -109,6 +109,15 @@ def read_json(path: str | Path) -> dict:
     return data
 
 
+def write_json_atomic(path: str | Path, data: Mapping) -> Path:
+    """Write a JSON file so that a reader sees the old or the new file, never half of one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
 def load_sweep(meta_path: str | Path) -> tuple[dict, list[dict]]:
     """(metadata, records) of a sweep, from its .meta.json (the .jsonl sits next to it)."""
     meta_path = Path(meta_path)

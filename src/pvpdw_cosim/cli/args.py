@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+from pathlib import Path
 
 from pvpdw_cosim.errors import InputError
 
@@ -128,3 +130,29 @@ def add_param(p: argparse.ArgumentParser, help_text: str | None = None) -> None:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help=help_text or "set a model parameter or setting (m m_T a b l_T I I_T R "
                                      "psi phi g, pvpdw_on y_hip_min tol); repeatable")
+
+
+def output_dir(path: str | Path) -> Path:
+    """A folder the command will write into: made now and probed, so an unwritable place is
+    refused before the work starts, not after it."""
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".pvpdw-write-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise InputError(f"cannot write into {folder}: {e.strerror or e}") from None
+    return folder
+
+
+def output_file(path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:
+    """A file the command will write: not a folder, with one of `suffixes`, in a folder that
+    can be written (checked before the work starts)."""
+    out = Path(path)
+    if out.is_dir():
+        raise InputError(f"{out} is a folder; give a file name" + (f" ending in {suffixes[0]}" if suffixes else ""))
+    if suffixes and out.suffix.lower() not in suffixes:
+        raise InputError(f"{out}: the file name must end in {' or '.join(suffixes)}")
+    output_dir(out.parent if str(out.parent) else ".")
+    return out

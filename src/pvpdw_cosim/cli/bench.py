@@ -5,7 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
-from pvpdw_cosim.cli.args import positive_int
+from pvpdw_cosim.cli.args import output_file, positive_int
 
 ROWS = ("fmpy-sim", "fmpy-bare", "c-loop", "scipy-numpy", "scipy-casadi", "scipy-casadi-buf",
         "cvodes", "cvodes-adams", "sweep-1p", "sweep-2p", "sweep-1p-1e-08", "fixed-point",
@@ -14,6 +14,11 @@ ROWS = ("fmpy-sim", "fmpy-bare", "c-loop", "scipy-numpy", "scipy-casadi", "scipy
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from pvpdw_cosim import bench
+    if args.json:
+        output_file(args.json, (".json",))
+    if args.fmu:
+        from pvpdw_cosim.simulate import read_fmu
+        read_fmu(Path(args.fmu))
     sizes = bench.Sizes.quick() if args.quick else bench.Sizes()
     if args.repeats:
         sizes.repeats = args.repeats

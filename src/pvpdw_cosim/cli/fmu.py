@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from pvpdw_cosim.cli.args import positive
+from pvpdw_cosim.cli.args import output_dir, positive
 
 
 def cmd_build_fmu(args: argparse.Namespace) -> int:
@@ -27,6 +27,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from pvpdw_cosim.plots.run import plot_run
     from pvpdw_cosim.simulate import Simulator
 
+    out = output_dir(args.out)
     if not default_fmu_path().exists():
         print("building the FMU (first run only) ...", file=sys.stderr, flush=True)
     path = ensure_fmu()
@@ -47,8 +48,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"The run starts on the 1-period gait of Table I, which is flip-unstable under this "
               f"model's heel strike (alpha has drifted by {drift:.1e} rad); `pvpdw gait` follows it "
               f"to the stable 2-period gait.")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     png = plot_run(run, out / "pvpdw_demo.png",
                    title=f"PVPDW biped, Table I, phi = 0.01 rad ({len(run.steps)} steps)")
     print(f"plot: {png}")

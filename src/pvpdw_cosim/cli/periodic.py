@@ -3,14 +3,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 from pvpdw_cosim.cli.args import add_param, number, parameters, period, positive, positive_int
 from pvpdw_cosim.errors import InputError
 
+INTERRUPTED = 130   # as the CLI's Ctrl-C status
+
 # collocation defaults (periodic.collocation.Scheme; tests/test_layout.py checks they agree)
 ELEMENTS, DEGREE, POINTS = 30, 4, "legendre"
+MAX_DIRECT_PERIOD = 16
 
 
 def _scheme(args: argparse.Namespace):
@@ -36,7 +40,10 @@ def run_periodic(args: argparse.Namespace) -> int:
     from pvpdw_cosim.periodic import solve_periodic_gait
 
     k = args.period
-    overrides = parameters(args.param)
+    if k > MAX_DIRECT_PERIOD:
+        raise InputError(f"--period {k}: a direct solve goes up to period {MAX_DIRECT_PERIOD}; longer "
+                         "periods come from branch switching (pvpdw continue --max-period K)")
+    overrides = _robot_overrides(args.param)
     scheme = _scheme(args)
     t0 = time.perf_counter()
     gait = solve_periodic_gait(k, overrides, scheme=scheme, codegen=args.codegen)
@@ -70,7 +77,16 @@ def _continued(items: list[str]) -> tuple[str, dict[str, float]]:
     var = model_params.variable(name)
     if var.section != "parameter" or var.type != "Real":
         raise InputError(f"{name} is a {var.section} of type {var.type}; continue in a real model parameter")
-    return name, parameters([i for i in items if "=" in i])
+    return name, _robot_overrides([i for i in items if "=" in i])
+
+
+def _robot_overrides(items: list[str]) -> dict[str, float]:
+    """--param items for the BVP tools: the FMU's solver tolerance has no meaning here."""
+    values = parameters(items)
+    if "tol" in values:
+        raise InputError("tol is the FMU solver's tolerance; the collocation solver does not use it "
+                         "(its accuracy is set by --elements and --degree)")
+    return values
 
 
 def run_continue(args: argparse.Namespace) -> int:
@@ -103,8 +119,9 @@ def run_continue(args: argparse.Namespace) -> int:
     result["files"] = {k: str(v) for k, v in paths.items()}
     if args.json:
         print(json.dumps(result, indent=1))
-        return 0
-    print(f"continuation in {name} from {start:g} to {stop:g} in {seconds:.1f} s")
+        return INTERRUPTED if analysis.interrupted else 0
+    print(f"continuation in {name} from {start:g} to {stop:g} in {seconds:.1f} s"
+          + (" (interrupted: the branches so far)" if analysis.interrupted else ""))
     for b in analysis.branches:
         print(f"branch {b.index}: period {b.period}, {len(b.points)} points, "
               f"{name} {b.points[0].param:.6f} .. {b.points[-1].param:.6f}, end: {b.end}")
@@ -112,6 +129,9 @@ def run_continue(args: argparse.Namespace) -> int:
         print(f"{f.type:>7} period {f.period} at {name} = {f.param:.8f}"
               + (f" ({f.detail})" if f.detail else ""))
     print("wrote " + ", ".join(str(p) for p in paths.values()))
+    if analysis.interrupted:
+        print("pvpdw: interrupted", file=sys.stderr)
+        return INTERRUPTED
     return 0
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from pvpdw_cosim.cli.args import (
     add_param,
@@ -10,6 +11,8 @@ from pvpdw_cosim.cli.args import (
     non_negative,
     number,
     numbers,
+    output_dir,
+    output_file,
     parameters,
     positive,
     state,
@@ -55,8 +58,8 @@ def cmd_gait(args: argparse.Namespace) -> int:
                       max_transient=args.max_transient, approach=args.approach,
                       tol=args.tol, period_tol=args.period_tol)
     if args.json:
-        print(json.dumps(g.to_dict(), indent=1))
-        return 1 if g.fell else 0
+        print(json.dumps(g.to_dict(), indent=1, allow_nan=False))
+        return 1 if g.fell or g.no_gait else 0
     base = table_params()
     changed = [f"{k} = {v:g}" for k, v in g.params.items() if v != base.get(k)]
     print("parameters: Table I" + (" with " + ", ".join(changed) if changed else "")
@@ -65,6 +68,9 @@ def cmd_gait(args: argparse.Namespace) -> int:
         print(f"note: {note}")
     if g.fell:
         print(f"FELL after {g.n_steps} steps: {g.reason}")
+        return 1
+    if g.no_gait:
+        print(f"NO GAIT after {g.n_steps} steps: {g.no_gait.removeprefix('no gait: ')}")
         return 1
     period = "aperiodic (no period up to 16 within the tolerance)" if g.period is None \
         else f"period {g.period}"
@@ -84,13 +90,18 @@ def cmd_gait(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- sweep
 def cmd_sweep(args: argparse.Namespace) -> int:
     from pvpdw_cosim.steady.analysis import doubling_bracket, fall_value, summary
-    from pvpdw_cosim.steady.sweep import SweepSpec, paths, run_sweeps
+    from pvpdw_cosim.steady.sweep import SweepSpec, check_resume, paths, run_sweeps
+    check_resume(args.out, args.resume)
     combos = value_sets(args.set) or [{}]
     specs = [SweepSpec(args.param, args.start, args.stop, args.step, fixed,
                        transient=args.transient, record=args.record, tol=args.tol,
                        period_tol=args.period_tol,
                        on_fall="continue" if args.continue_after_fall else "stop",
                        state=args.state) for fixed in combos]
+    last = specs[0].last_value
+    if abs(last - args.stop) > 1e-9 * max(1.0, abs(args.stop)):
+        print(f"pvpdw: note: {args.stop:g} is not a whole number of steps of {args.step:g} from "
+              f"{args.start:g}; the last value is {last:g}", file=sys.stderr)
     results = run_sweeps(specs, args.out, resume=args.resume, jobs=args.jobs,
                          progress=not args.quiet)
     for spec, recs in zip(specs, results):
@@ -112,6 +123,10 @@ def cmd_figures(args: argparse.Namespace) -> int:
         raise InputError(f"--only: unknown figure {bad[0]!r}; choose from {', '.join(FIGURES)}")
     if not args.R:
         raise InputError("--R needs at least one foot radius")
+    from pvpdw_cosim.params import full
+    for R in args.R:
+        full({"R": R})   # the table's range and R < a + b
+    output_dir(args.out)
     opts = FigureOptions(R=tuple(args.R), start=args.start, stop=args.stop, step=args.step,
                          fine_step=args.fine_step, transient=args.transient,
                          record=args.record, tol=args.tol, period_tol=args.period_tol)
@@ -127,6 +142,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     from pvpdw_cosim.plots.animate import animate_gait
     from pvpdw_cosim.simulate import Simulator
     params = parameters(args.param)
+    output_file(args.out, (".gif",))
     with Simulator() as sim:
         path = animate_gait(sim, params, args.out, n_steps=args.steps, fps=args.fps,
                             dpi=args.dpi)

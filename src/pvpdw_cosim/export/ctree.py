@@ -17,6 +17,7 @@ import subprocess
 from importlib import resources
 from pathlib import Path
 
+from pvpdw_cosim.cache import cache_dir
 from pvpdw_cosim.errors import BuildError
 from pvpdw_cosim.fmu import build as fmu
 from pvpdw_cosim.fmu import codegen, description
@@ -130,7 +131,7 @@ def ensure_build(variant: str = "plain") -> dict[str, Path]:
         raise ValueError(f"unknown build variant {variant!r}; variants: {', '.join(VARIANTS)}")
     # the FMU's build key does not cover the example and the stress driver: key them here
     drivers = hashlib.sha256(_layer_file(EXAMPLE) + _layer_file(STRESS)).hexdigest()[:12]
-    root = fmu.cache_dir() / fmu.build_key() / f"ctree-{variant}-{drivers}"
+    root = cache_dir(fmu.build_key()) / f"ctree-{variant}-{drivers}"
     done = root / "built.ok"
     build_type, flags = VARIANTS[variant]
     if done.exists():

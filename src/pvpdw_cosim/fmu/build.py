@@ -19,7 +19,8 @@ import casadi as ca
 import fmpy
 
 from pvpdw_cosim import __version__
-from pvpdw_cosim.errors import BuildError
+from pvpdw_cosim.cache import cache_dir, intact_zip
+from pvpdw_cosim.errors import BuildError, InputError
 from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
@@ -48,14 +49,8 @@ def build_key() -> str:
     return h.hexdigest()[:16]
 
 
-def cache_dir() -> Path:
-    root = os.environ.get("PVPDW_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "pvpdw-cosim")
-    return Path(root)
-
-
 def default_fmu_path() -> Path:
-    return cache_dir() / build_key() / f"{codegen.MODEL_IDENTIFIER}.fmu"
+    return cache_dir(build_key()) / f"{codegen.MODEL_IDENTIFIER}.fmu"
 
 
 def write_sources(dest: Path) -> str:
@@ -118,13 +113,46 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
     modelDescription.xml, so another platform can compile the FMU.
     """
     out = Path(out) if out else default_fmu_path()
-    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.is_dir():
+        raise InputError(f"{out} is a folder; give the FMU's file name (e.g. {out / 'pvpdw_biped.fmu'})")
+    if out.suffix != ".fmu":
+        raise InputError(f"{out}: an FMU's file name ends with .fmu")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"cannot write {out}: {e.strerror or e}") from None
+    remove_stale_work(out.parent, out.stem)
     if work_dir:
         work = Path(work_dir)
         if work.exists():
             shutil.rmtree(work)
     else:  # a folder of its own, so two processes building at once do not clash
-        work = Path(tempfile.mkdtemp(prefix=f".{out.stem}-build-", dir=out.parent))
+        work = Path(tempfile.mkdtemp(prefix=f".{out.stem}-build-{os.getpid()}-", dir=out.parent))
+    try:
+        return _build(out, work, with_sources)
+    except BuildError:
+        raise   # the work folder stays: the log is in it
+    except BaseException:   # Ctrl-C or anything else: leave nothing behind
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+
+
+def remove_stale_work(folder: Path, stem: str) -> None:
+    """Remove the work folders of builds whose process is gone (killed mid-build)."""
+    for old in folder.glob(f".{stem}-build-*"):
+        try:
+            pid = int(old.name.split("-build-", 1)[1].split("-", 1)[0])
+        except (IndexError, ValueError):
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(old, ignore_errors=True)
+        except PermissionError:
+            pass
+
+
+def _build(out: Path, work: Path, with_sources: bool) -> Path:
     tree = work / "sources"
     guid = write_sources(tree)
     lib = compile_tree(tree, work / "build")
@@ -133,21 +161,26 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
         table, guid, biped.functions()["jacobian"],
         source_files=source_files(tree) if with_sources else None)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("modelDescription.xml", xml)
-        z.write(lib, f"binaries/{fmpy.platform}/{lib.name}")
-        if with_sources:
-            for f in sorted(tree.iterdir()):
-                if f.is_file():
-                    z.write(f, f"sources/{f.name}")
-    tmp.replace(out)  # never leave a half-written FMU under the final name
+    try:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("modelDescription.xml", xml)
+            z.write(lib, f"binaries/{fmpy.platform}/{lib.name}")
+            if with_sources:
+                for f in sorted(tree.iterdir()):
+                    if f.is_file():
+                        z.write(f, f"sources/{f.name}")
+        tmp.replace(out)  # never leave a half-written FMU under the final name
+    finally:
+        tmp.unlink(missing_ok=True)
     shutil.rmtree(work, ignore_errors=True)  # (kept when the build fails: the log is in it)
     return out
 
 
 def ensure_fmu() -> Path:
-    """The cached FMU for the installed sources, built on first use."""
+    """The cached FMU for the installed sources, built on first use; rebuilt (with a notice)
+    when it is damaged (truncated, empty, not a zip, a member whose CRC does not match)."""
     path = default_fmu_path()
-    if not path.exists():
+    binary = f"binaries/{fmpy.platform}/{codegen.MODEL_IDENTIFIER}{fmpy.sharedLibraryExtension}"
+    if not intact_zip(path, ("modelDescription.xml", binary), "cached FMU"):
         build_fmu(path)
     return path

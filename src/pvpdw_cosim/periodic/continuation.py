@@ -234,15 +234,18 @@ def locate(system: BranchSystem, pb: np.ndarray, a: BranchPoint, b: BranchPoint,
 
 def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tuple[float, float],
           settings: Settings = Settings(), index: int = 0, progress: Progress | None = None,
-          label: str = "", detect: bool = True) -> Branch:
+          label: str = "", detect: bool = True, sink: list[Branch] | None = None) -> Branch:
     """Follow the branch from `first` (its tangent gives the direction) within bounds.
 
     Located special points are inserted among the branch points; the branch ends on a bound
     of the parameter range, at loss of validity, or when the step size underflows. With
-    detect=False nothing is located (used to carry a solution to a parameter value).
+    detect=False nothing is located (used to carry a solution to a parameter value). The
+    branch is appended to `sink` as soon as it starts, so an interruption keeps its points.
     """
     lo, hi = min(bounds), max(bounds)
     branch = Branch(system.k, index, [first])
+    if sink is not None:
+        sink.append(branch)
     ds, cur = settings.ds, first
     while not branch.end:
         if len(branch.points) >= settings.max_points:
@@ -324,6 +327,7 @@ class Analysis:
     stop: float
     base: dict[str, float]
     branches: list[Branch]
+    interrupted: bool = False   # Ctrl-C: the branches traced so far, the last one cut short
 
     @property
     def bifurcations(self) -> list[Bifurcation]:
@@ -331,6 +335,7 @@ class Analysis:
 
     def to_dict(self) -> dict:
         return {"param": self.name, "from": self.start, "to": self.stop, "base": self.base,
+                "interrupted": self.interrupted,
                 "branches": [{"index": b.index, "period": b.period, "parent": b.parent,
                               "end": b.end, "n_points": len(b.points)} for b in self.branches],
                 "points": [dict(pt.record(self.name), branch=b.index)
@@ -372,11 +377,12 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
     else:
         p0 = parameters.vector({**base, name: start})
     bar = Progress(["continuation"], [1000], enabled=progress, interval=2.0, unit="‰")
+    branches: list[Branch] = []
     try:
         gait = start_gait or solve_periodic_gait(period, {**base, name: start}, scheme=scheme, codegen=codegen)
         sys1 = branch_system(name, gait.k, scheme, codegen)
         first = first_point(sys1, gait, np.sign(stop - start))
-        branches = [trace(sys1, p0, first, (start, stop), settings, 0, bar, "branch 0 ")]
+        trace(sys1, p0, first, (start, stop), settings, 0, bar, "branch 0 ", sink=branches)
         queue = list(branches)
         while queue:
             br = queue.pop(0)
@@ -389,13 +395,18 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
                 except GaitNotFound as err:
                     bif.detail = str(err)
                     continue
+                doubled = _doubled_point(sysk, bif, p0)   # the new branch starts on it (figure)
                 new = trace(sysk, p0, pt, (start, stop), settings, len(branches), bar,
-                            f"branch {len(branches)} ")
+                            f"branch {len(branches)} ", sink=branches)
                 new.parent = br.index
-                # the new branch starts on the doubling point itself, for the figure
-                new.points.insert(0, _doubled_point(sysk, bif, p0))
-                branches.append(new)
+                new.points.insert(0, doubled)
                 queue.append(new)
+    except KeyboardInterrupt:
+        if not branches:
+            raise
+        if not branches[-1].end:
+            branches[-1].end = "interrupted"
+        return Analysis(name, start, stop, base, branches, interrupted=True)
     finally:
         bar.close()
     return Analysis(name, start, stop, base, branches)
@@ -473,7 +484,10 @@ def solve_periodic_gait(k: int, overrides: Mapping[str, float] | None = None, *,
             return gait
         except GaitNotFound as err:
             errors.append(f"continued from the defaults: {err}")
-    raise GaitNotFound("; ".join(errors))
+    rest = [e for e in errors if "no gait:" in e]
+    if rest:   # the model has no gait here, whatever the route
+        raise GaitNotFound(rest[0][rest[0].index("no gait:"):])
+    raise GaitNotFound(errors[0] + (f" (and {len(errors) - 1} other route(s) failed)" if len(errors) > 1 else ""))
 
 
 def _doubled_point(system: BranchSystem, bif: Bifurcation, pb: np.ndarray) -> BranchPoint:

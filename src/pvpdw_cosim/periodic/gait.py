@@ -9,7 +9,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from pvpdw_cosim import params as parameters
-from pvpdw_cosim.cycle import cycle_values
+from pvpdw_cosim.cycle import MIN_ALPHA, cycle_values
 from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
@@ -19,7 +19,7 @@ from . import scipy_map, stability
 from .collocation import PeriodicBVP, Scheme, StepLayout, StepModel
 
 # margins that must stay positive for a physical gait (located on a branch when they vanish)
-MARGINS = ("impulse_y", "liftoff_speed", "strike_rate", "theta_H")
+MARGINS = ("impulse_y", "liftoff_speed", "strike_rate", "theta_H", "step")
 
 
 @cache
@@ -120,6 +120,7 @@ class PeriodicGait:
                 "abs_work": Wabs, "impulse_x": imp["impulse_x"], "impulse_y": imp["impulse_y"],
                 "liftoff_speed": imp["liftoff_speed"], "E_loss": imp["E_loss"],
                 "strike_rate": float(x_end[2] + x_end[3]), "theta_H": float(x_end[0] - x_end[1]),
+                "step": min(alpha, alpha_prev) - MIN_ALPHA,   # > 0: a step, not the biped at rest
                 "early_strike": _early_strike(X),
                 "fall": bool(np.any(z[1] <= 0)),
                 "state_minus": tuple(float(v) for v in x_end[:mf.N_MECH]),
@@ -239,13 +240,19 @@ def doubling_direction(gait: PeriodicGait) -> np.ndarray:
 
 def solve_gait(k: int, p: np.ndarray, W0: np.ndarray, scheme: Scheme = Scheme(),
                codegen: bool = False) -> PeriodicGait:
-    """Solve the k-period BVP from W0; GaitNotFound if the solver fails."""
+    """Solve the k-period BVP from W0; GaitNotFound if the solver fails or the solution is
+    the biped at rest (steps below cycle.MIN_ALPHA), which is no gait."""
     bvp = periodic_bvp(k, scheme, codegen)
     W, info = bvp.solve(W0, p)
     if not info["success"]:
         raise GaitNotFound(f"no {k}-period gait found from the initial guess ({info['solver']} "
                            f"failed after {info['iterations']} iterations)")
-    return PeriodicGait(k, p, W, bvp.step, info)
+    gait = PeriodicGait(k, p, W, bvp.step, info)
+    if gait.margins["step"] <= 0:
+        alpha = min(min(s["alpha"], s["alpha_prev"]) for s in gait.steps)
+        raise GaitNotFound(f"no gait: the only solution has alpha = {alpha:.3g} rad (below "
+                           f"{MIN_ALPHA:g} rad), the biped at rest, not walking")
+    return gait
 
 
 def minimal_period(gait: PeriodicGait, tol: float = 1e-7) -> int:

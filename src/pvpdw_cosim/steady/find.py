@@ -52,12 +52,14 @@ def find_steady_gait(sim: Simulator, params: Mapping[str, float] | None = None,
     total = g.n_steps
     chunk = max(transient, record)
     while (not g.fell and g.period is None and max_transient is not None
+           and not (g.no_gait and "at rest" in g.no_gait)
            and total - record < max_transient):
         more = settle(sim, g.params, g.state, chunk - record, record, tol, period_tol)
         more.approach = g.approach
         g, total = more, total + more.n_steps
     if total != g.n_steps:
-        notes.append(f"the period needed {total - record} transient steps")
+        notes.append(f"the period needed {total - record} transient steps" if g.period else
+                     f"the transient was extended to {total - record} steps without a period showing")
     g.n_steps = total
     g.notes = notes
     return g

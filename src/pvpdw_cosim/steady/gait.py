@@ -10,7 +10,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from pvpdw_cosim.cycle import cycle_values
+from pvpdw_cosim.cycle import cycle_values, not_a_gait
 from pvpdw_cosim.params import default_state, robot
 from pvpdw_cosim.simulate import Simulator
 from pvpdw_cosim.steady.period import PERIOD_TOL, detect_period
@@ -45,14 +45,20 @@ class Gait:
         return self.steps[-self.period:] if self.period else list(self.steps)
 
     @property
+    def no_gait(self) -> str | None:
+        """Why the motion is no gait although the biped did not fall (at rest, dying out)."""
+        return None if self.fell else not_a_gait(self.steps, settled=self.period is not None)
+
+    @property
     def cycle(self) -> dict:
-        """Cycle values; all None after a fall (the steps before a fall are no gait)."""
-        return cycle_values([] if self.fell else self.cycle_steps, self.params)
+        """Cycle values; all None after a fall or when the motion is no gait."""
+        return cycle_values([] if self.fell or self.no_gait else self.cycle_steps, self.params)
 
     def to_dict(self) -> dict:
         spread = self.spread if math.isfinite(self.spread) else None
         return {"params": self.params, "period": self.period, "spread": spread,
-                "fell": self.fell, "reason": self.reason, "n_steps": self.n_steps,
+                "fell": self.fell, "reason": self.reason, "no_gait": self.no_gait,
+                "n_steps": self.n_steps,
                 **self.cycle,
                 "steps": [step_record(s) for s in self.cycle_steps],
                 "recorded": [step_record(s) for s in self.steps],

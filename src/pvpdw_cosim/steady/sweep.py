@@ -19,7 +19,6 @@ Independent sweeps run in parallel processes (`run_sweeps`), each with its own S
 """
 from __future__ import annotations
 
-import json
 import math
 import multiprocessing as mp
 import os
@@ -31,11 +30,21 @@ from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.errors import DataError, InputError, PvpdwError
 from pvpdw_cosim.model.variables import load
 from pvpdw_cosim.params import check_state, convert, robot
 from pvpdw_cosim.progress import Progress
-from pvpdw_cosim.records import FORMAT, columns, fmu_info, read_records, versions
+from pvpdw_cosim.records import (
+    FORMAT,
+    DirectoryLock,
+    columns,
+    dump_line,
+    fmu_info,
+    read_json,
+    read_records,
+    versions,
+    write_json_atomic,
+)
 from pvpdw_cosim.steady.find import find_steady_gait
 from pvpdw_cosim.steady.gait import DEFAULT_RECORD, DEFAULT_TRANSIENT, PERIOD_TOL, SIM_TOL, Gait, settle
 
@@ -168,32 +177,34 @@ def prepare(spec: SweepSpec, out_dir: str | Path, fmu_path: str | Path, resume: 
     meta = make_meta(spec, fmu_path)
     if meta_path.exists() or data_path.exists():
         if not resume:
-            raise ValueError(f"{meta_path} exists; add --resume to continue it, or choose "
+            raise InputError(f"{meta_path} exists; add --resume to continue it, or choose "
                              "another --out")
         if not meta_path.exists():
-            raise ValueError(f"{data_path} has no metadata file {meta_path.name}; cannot resume")
-        old = json.loads(meta_path.read_text())
+            raise DataError(f"{data_path} has no metadata file {meta_path.name}; cannot resume")
+        old = read_json(meta_path)
         for key in ("format", "spec", "params", "n_values"):
             if old.get(key) != meta[key]:
-                raise ValueError(f"cannot resume {meta_path.name}: its {key!r} differs from "
+                raise InputError(f"cannot resume {meta_path.name}: its {key!r} differs from "
                                  "this sweep's")
         if old["fmu"]["guid"] != meta["fmu"]["guid"]:
-            raise ValueError(f"cannot resume {meta_path.name}: it was made with FMU "
+            raise InputError(f"cannot resume {meta_path.name}: it was made with FMU "
                              f"{old['fmu']['guid']}, this is {meta['fmu']['guid']}")
-        if old.get("versions") != meta["versions"]:
-            changed = [k for k in meta["versions"] if old.get("versions", {}).get(k) != meta["versions"][k]]
+        seen = [old.get("versions", {})] + [r["versions"] for r in old.get("resumed_with", [])]
+        if meta["versions"] not in seen:   # warn once per set of versions, then note it
+            changed = [k for k in meta["versions"] if seen[-1].get(k) != meta["versions"][k]]
             print(f"pvpdw: warning: resuming {meta_path.name} with other package versions "
-                  f"({', '.join(changed)})", file=sys.stderr)
+                  f"({', '.join(changed)}); noted in the metadata", file=sys.stderr)
+            old.setdefault("resumed_with", []).append({"created": meta["created"],
+                                                       "versions": meta["versions"]})
+            write_json_atomic(meta_path, old)
         records = read_records(data_path, repair=True)
         values = spec.values()
         for j, r in enumerate(records):
             if r.get("i") != j or r.get("value") != values[j]:
-                raise ValueError(f"{data_path}: line {j + 1} is not value {j} of this sweep")
+                raise DataError(f"{data_path}: line {j + 1} is not value {j} of this sweep")
         return len(records)
     Path(out_dir).mkdir(parents=True, exist_ok=True)
-    tmp = meta_path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(meta, indent=1) + "\n")
-    os.replace(tmp, meta_path)
+    write_json_atomic(meta_path, meta)
     data_path.touch()
     return 0
 
@@ -201,7 +212,7 @@ def prepare(spec: SweepSpec, out_dir: str | Path, fmu_path: str | Path, resume: 
 def make_record(i: int, value: float, g: Gait, elapsed: float) -> dict:
     spread = g.spread if math.isfinite(g.spread) else None
     return {"i": i, "value": value, "period": g.period, "spread": spread, "fell": g.fell,
-            "reason": g.reason, "n_steps": g.n_steps, **g.cycle,
+            "reason": g.reason, "no_gait": g.no_gait, "n_steps": g.n_steps, **g.cycle,
             "steps": columns(g.steps), "notes": g.notes,
             "elapsed_s": round(elapsed, 4)}
 
@@ -243,7 +254,7 @@ def continue_sweep(spec: SweepSpec, out_dir: str | Path, sim, report: Report | N
                 g = settle(sim, params, state, spec.transient, spec.record, spec.tol,
                            spec.period_tol)
             rec = make_record(i, values[i], g, time.perf_counter() - t0)
-            f.write(json.dumps(rec) + "\n")
+            f.write(dump_line(rec))
             f.flush()
             records.append(rec)
             if not g.fell:
@@ -258,13 +269,14 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, resume: bool = False, sim=No
     """Run (or resume) one sweep in this process; return its records."""
     from pvpdw_cosim.simulate import Simulator
     own = sim is None
-    sim = sim or Simulator()
-    try:
-        prepare(spec, out_dir, sim.path, resume)
-        return continue_sweep(spec, out_dir, sim, report)
-    finally:
-        if own:
-            sim.close()
+    with DirectoryLock(out_dir, "sweeps"):
+        sim = sim or Simulator()
+        try:
+            prepare(spec, out_dir, sim.path, resume)
+            return continue_sweep(spec, out_dir, sim, report)
+        finally:
+            if own:
+                sim.close()
 
 
 # ---------------------------------------------------------------------------- parallel
@@ -279,7 +291,22 @@ def _worker_sim(fmu_path: str):
     return _SIM
 
 
-def _worker(jobs: list[tuple[int, dict]], out_dir: str, fmu_path: str, queue) -> None:
+def _die_with_parent(parent: int) -> None:
+    """Have the kernel kill this worker when its parent dies (Linux), so a killed sweep leaves
+    no process that goes on writing its files; elsewhere, check the parent before each value."""
+    try:
+        import ctypes
+        import signal
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:   # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _worker(jobs: list[tuple[int, dict]], out_dir: str, fmu_path: str, queue, parent: int) -> None:
+    _die_with_parent(parent)
     try:
         sim = _worker_sim(fmu_path)
         for idx, spec_dict in jobs:
@@ -307,8 +334,21 @@ def run_sweeps(specs: Sequence[SweepSpec], out_dir: str | Path, resume: bool = F
     from pvpdw_cosim.fmu.build import ensure_fmu
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
-        raise ValueError("the same sweep is requested twice")
+        raise InputError("the same sweep is requested twice")
     fmu_path = str(fmu_path or ensure_fmu())
+    with DirectoryLock(out_dir, "sweeps"):
+        return _run_sweeps(specs, out_dir, resume, jobs, progress, fmu_path)
+
+
+def check_resume(out_dir: str | Path, resume: bool) -> None:
+    """--resume needs a folder with sweeps in it."""
+    out = Path(out_dir)
+    if resume and not (out.is_dir() and any(out.glob("*.meta.json"))):
+        raise InputError(f"--resume: there is no sweep in {out} to resume (leave out --resume to "
+                         "start one)")
+
+
+def _run_sweeps(specs, out_dir, resume, jobs, progress, fmu_path) -> list[list[dict]]:
     done = [prepare(s, out_dir, fmu_path, resume) for s in specs]
     todo = [i for i, s in enumerate(specs)
             if not is_finished(s, read_records(paths(out_dir, s)[1]))]
@@ -341,8 +381,8 @@ def _run_parallel(specs, todo, out_dir, fmu_path, jobs, bar) -> None:
     shares: list[list[tuple[int, dict]]] = [[] for _ in range(jobs)]
     for k, i in enumerate(todo):
         shares[k % jobs].append((i, specs[i].to_dict()))
-    procs = [ctx.Process(target=_worker, args=(share, str(out_dir), fmu_path, queue), daemon=True)
-             for share in shares]
+    procs = [ctx.Process(target=_worker, args=(share, str(out_dir), fmu_path, queue, os.getpid()),
+                         daemon=True) for share in shares]
     for p in procs:
         p.start()
     remaining, errors = len(todo), []
@@ -368,4 +408,4 @@ def _run_parallel(specs, todo, out_dir, fmu_path, jobs, bar) -> None:
                 p.terminate()
             p.join()
     if errors:
-        raise RuntimeError("; ".join(errors))
+        raise PvpdwError("; ".join(errors))
