@@ -12,7 +12,7 @@ from pvpdw_cosim.model import biped
 
 N_STEPS = 10
 EVENT_TOL = 1e-6   # s, the requirement
-# what is measured (see docs/fmi-tools.md): libcosim drives the same FMU solver, so its
+# what is measured (see docs/fmu.md, "Checked with these importers"): libcosim drives the same FMU solver, so its
 # times are fmpy's to rounding; CasADi's import is integrated by CVODES, a different solver
 LIBCOSIM_TOL = 1e-12
 CASADI_TOL = 1e-7
