@@ -8,7 +8,7 @@ arc centre lies on the leg axis at l - R from the hip; the stance foot rolls wit
 
 Vectors follow the variable table (variables.toml):
     x = (theta1, theta2, dtheta1, dtheta2, work, abs_work)   continuous states
-    u = (u1_ext, u2_ext)                                      inputs
+    u = (u1_ext, u2_ext, dphi)                                inputs
     p = (m, m_T, a, b, l_T, I, I_T, R, psi, phi, g, pvpdw_on, y_hip_min, tol)
 
 `functions()` returns the casadi.Function objects that are generated to C for the FMU;
@@ -115,9 +115,13 @@ def reduced_terms(q: SX, P: Params) -> tuple[SX, SX]:
 
 # ---------------------------------------------------------------------------- control
 def control(q: SX, u_ext: SX, P: Params) -> tuple[SX, SX]:
-    """Joint torques (u1, u2): the PVPDW law of Eq. 20 (if on) plus the external inputs."""
+    """Joint torques (u1, u2): the PVPDW law of Eq. 20 (if on) plus the external inputs.
+
+    u_ext = (u1_ext, u2_ext, dphi): torques added to u1 and u2, and an offset of the virtual
+    slope angle, tan(phi + dphi), through which a supervisory controller acts on the law.
+    """
     theta_h = q[0] - q[1]
-    u1 = P.pvpdw_on * P.M * P.g * ca.tan(P.phi) * (P.R + (P.l - P.R) * ca.cos(theta_h / 2))
+    u1 = P.pvpdw_on * P.M * P.g * ca.tan(P.phi + u_ext[2]) * (P.R + (P.l - P.R) * ca.cos(theta_h / 2))
     return u1 + u_ext[0], u_ext[1]
 
 

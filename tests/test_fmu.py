@@ -330,7 +330,7 @@ def test_late_swing_scuffing_crossing_is_not_a_heel_strike(fmu_path, sim, p_defa
     from pvpdw_cosim.model import biped
     start = (-0.25, 0.25, 0.8, 0.4)
     ode, ind = biped.functions()["ode"], biped.functions()["indicators"]
-    f = lambda t, x: np.array(ode(x, [0, 0], p_default)).ravel()  # noqa: E731
+    f = lambda t, x: np.array(ode(x, np.zeros(ode.size1_in(1)), p_default)).ravel()  # noqa: E731
 
     def strike(t, x):
         return x[0] + x[1] if x[0] - x[1] > 0.05 else -1.0

@@ -81,7 +81,7 @@ def _random_points(n, seed=7):
     rng = np.random.default_rng(seed)
     xs = np.column_stack([rng.uniform(-0.4, 0.4, n), rng.uniform(-0.4, 0.4, n), rng.uniform(-1.5, 1.5, n),
                           rng.uniform(-1.5, 1.5, n), rng.uniform(-1, 1, n), rng.uniform(0, 1, n)])
-    us = rng.uniform(-2, 2, (n, 2))
+    us = np.column_stack([rng.uniform(-2, 2, (n, 2)), rng.uniform(-0.02, 0.02, n)])   # u1_ext, u2_ext, dphi
     return xs, us
 
 

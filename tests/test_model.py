@@ -53,7 +53,7 @@ def test_energy_rate_is_joint_power(table, p_default, fns):
     f = ca.Function("f", [x, u, p], [dE, xdot[4]])
     for _ in range(30):
         xv = np.r_[RNG.uniform(-0.5, 0.5, 2), RNG.uniform(-2, 2, 2), 0, 0]
-        uv = RNG.normal(size=2)
+        uv = np.r_[RNG.normal(size=2), RNG.uniform(-0.02, 0.02)]   # u1_ext, u2_ext, dphi
         a, b = (float(v) for v in f(xv, uv, _p_with(table, p_default, l_T=RNG.uniform(-0.5, 0.8))))
         assert abs(a - b) < 1e-10 * max(1, abs(a))
 
@@ -62,7 +62,7 @@ def _integrate_stance(fns, x0, p, T):
     """CVODES at tight tolerances, sampled at 10 points over [0, T]."""
     x = ca.SX.sym("x", 6)
     pp = ca.SX.sym("p", len(p))
-    ode = fns["ode"](x, ca.DM.zeros(2), pp)
+    ode = fns["ode"](x, ca.DM.zeros(fns["ode"].size1_in(1)), pp)
     F = ca.integrator("F", "cvodes", {"x": x, "p": pp, "ode": ode}, 0, list(np.linspace(0, T, 11)[1:]),
                       {"abstol": 1e-13, "reltol": 1e-13, "max_num_steps": 100000})
     return np.array(F(x0=x0, p=p)["xf"])
@@ -139,7 +139,7 @@ def test_reference_gait_from_model_alone(table, p_default, fns, reference):
     REFERENCE = reference
     x0 = np.r_[REFERENCE["state_plus"], 0, 0]
     x = ca.SX.sym("x", 6)
-    ode = fns["ode"](x, ca.DM.zeros(2), p_default)
+    ode = fns["ode"](x, ca.DM.zeros(fns["ode"].size1_in(1)), p_default)
     F = ca.integrator("F", "cvodes", {"x": x, "ode": ode}, 0, REFERENCE["T"],
                       {"abstol": 1e-13, "reltol": 1e-13})
     xT = np.array(F(x0=x0)["xf"]).ravel()

@@ -593,7 +593,7 @@ def casadi_rhs(params: dict[str, float] | None = None, buffer: bool = False):
     names = [v.name for v in load().model_parameters]
     for k, v in (params or {}).items():
         p[names.index(k)] = v
-    u = np.zeros(2)
+    u = np.zeros(ode.size1_in(1))   # no external inputs
     if buffer:
         from pvpdw_cosim.periodic.model_functions import buffered_rhs
         return buffered_rhs(p, u), ode, p
@@ -660,7 +660,7 @@ def row_cvodes(ctx: Context, method: str = "bdf") -> Row:
     if method == "adams":
         opts |= {"linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional"}
     F = ca.integrator("F", "cvodes", {"x": x, "p": ca.vertcat(u, p), "ode": xdot}, 0.0, T, opts)
-    pv = np.concatenate([[0.0, 0.0], [float(v.start) for v in load().model_parameters]])
+    pv = np.concatenate([np.zeros(u.numel()), [float(v.start) for v in load().model_parameters]])
     x0 = np.array([*default_state(), 0.0, 0.0])
     F(x0=x0, p=pv)
     n = ctx.sizes.cvodes_calls
