@@ -97,6 +97,23 @@ class Table:
             raise KeyError(f"unknown variable {name!r}; known: {', '.join(self.by_name)}") from None
 
 
+def _copied(path: Path, name: str, spec: dict) -> dict:
+    """A row given as `same_as = "TABLE.toml"` takes that table's row of the same name (unit,
+    description, start, range), so a controller's parameters are the biped's, not copies;
+    other keys given next to it override."""
+    if "same_as" not in spec:
+        return spec
+    other = load((path.parent / spec["same_as"]).resolve())
+    if name not in other.by_name:
+        raise ValueError(f"{path}: {name} is not a variable of {spec['same_as']}")
+    v = other[name]
+    fields = {"description": v.description, "type": v.type, "unit": v.unit, "start": v.start,
+              "min": v.min, "max": v.max, "min_exclusive": v.min_exclusive,
+              "max_exclusive": v.max_exclusive}
+    own = {k: val for k, val in spec.items() if k != "same_as"}
+    return {k: val for k, val in (fields | own).items() if val is not None}
+
+
 @lru_cache(maxsize=None)
 def load(path: str | Path = TABLE_PATH) -> Table:
     """Parse the table and assign value references (one counter per FMI type)."""
@@ -109,6 +126,7 @@ def load(path: str | Path = TABLE_PATH) -> Table:
     rows = []
     for section in SECTIONS:
         for name, spec in raw.get(section, {}).items():
+            spec = _copied(Path(path), name, spec)
             vtype = spec.get("type", "Real")
             vr = counters.get(vtype, 0)
             counters[vtype] = vr + 1

@@ -1,6 +1,7 @@
-"""Assemble the FMU: generated C + FMI layer -> CMake build -> zip with modelDescription.xml.
+"""Assemble an FMU: generated C + FMI layer -> CMake build -> zip with modelDescription.xml.
 
-The FMU is cached under a key made of everything it is built from, so a second run reuses it
+Every function takes the model to build (pvpdw_cosim.fmu.model.FMUModel; default the biped).
+An FMU is cached under a key made of everything it is built from, so a second run reuses it
 and any change to the model, the table or the FMI layer builds a new one.
 """
 from __future__ import annotations
@@ -21,28 +22,21 @@ import fmpy
 from pvpdw_cosim import __version__
 from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.errors import BuildError
-from pvpdw_cosim.model import biped
-from pvpdw_cosim.model.variables import load
+from pvpdw_cosim.fmu.model import BIPED, FMUModel
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
-# pvpdw_biped_all.c: the one file a source-FMU importer compiles (FMI layer + solver + model)
-LAYER_FILES = ("fmi2_biped.c", "cosim_solver.c", "cosim_solver.h", "pvpdw_biped_all.c", "CMakeLists.txt")
+LAYER_FILES = tuple(BIPED.layer)
 
 
-def _package_files() -> list[Path]:
-    model = resources.files("pvpdw_cosim.model")
-    layer = resources.files("pvpdw_cosim.fmu_build")
+def _package_files(model: FMUModel = BIPED) -> list[Path]:
     here = Path(__file__).parent
-    files = [Path(str(model / n)) for n in ("variables.toml", "variables.py", "biped.py")]
-    files += [Path(str(layer / n)) for n in LAYER_FILES]
-    files += [here / n for n in ("codegen.py", "description.py", "build.py")]
-    return files
+    return model.files() + [here / n for n in ("model.py", "codegen.py", "description.py", "build.py")]
 
 
-def build_key() -> str:
+def build_key(model: FMUModel = BIPED) -> str:
     """Hash of every input of the build (sources, CasADi version, package version)."""
-    h = hashlib.sha256(f"{__version__} {ca.__version__} {sys.platform}".encode())
-    for f in _package_files():
+    h = hashlib.sha256(f"{__version__} {ca.__version__} {sys.platform} {model.identifier}".encode())
+    for f in _package_files(model):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
@@ -54,20 +48,20 @@ def cache_dir() -> Path:
     return Path(root)
 
 
-def default_fmu_path() -> Path:
-    return cache_dir() / build_key() / f"{codegen.MODEL_IDENTIFIER}.fmu"
+def default_fmu_path(model: FMUModel = BIPED) -> Path:
+    return cache_dir() / build_key(model) / f"{model.identifier}.fmu"
 
 
-def write_sources(dest: Path) -> str:
+def write_sources(dest: Path, model: FMUModel = BIPED) -> str:
     """Write a self-contained C source tree (model, FMI layer, headers, CMakeLists.txt).
 
     Returns the GUID. The tree builds with `cmake -S dest -B build` and no Python.
     """
     dest.mkdir(parents=True, exist_ok=True)
-    guid = codegen.generate(dest)
+    guid = codegen.generate(dest, model=model)
     layer = resources.files("pvpdw_cosim.fmu_build")
-    for name in LAYER_FILES:
-        (dest / name).write_bytes((layer / name).read_bytes())
+    for name, source in model.layer.items():
+        (dest / name).write_bytes((layer / source).read_bytes())
     headers = Path(fmpy.__file__).parent / "c-code"
     for name in FMI_HEADERS:
         shutil.copyfile(headers / name, dest / name)
@@ -94,7 +88,7 @@ def _run(cmd: list[str], log: Path) -> None:
         raise BuildError(f"{' '.join(cmd[:2])} failed (exit {r.returncode}); log {log}:\n" + "\n".join(tail))
 
 
-def compile_tree(tree: Path, build_dir: Path) -> Path:
+def compile_tree(tree: Path, build_dir: Path, model: FMUModel = BIPED) -> Path:
     """Build the shared library with CMake and the system C compiler; return its path."""
     cmake = shutil.which("cmake")
     if cmake is None:
@@ -102,22 +96,24 @@ def compile_tree(tree: Path, build_dir: Path) -> Path:
     build_dir.mkdir(parents=True, exist_ok=True)
     log = build_dir / "build.log"
     log.write_text("")
-    _run([cmake, "-S", str(tree), "-B", str(build_dir), "-DCMAKE_BUILD_TYPE=Release"], log)
+    _run([cmake, "-S", str(tree), "-B", str(build_dir), "-DCMAKE_BUILD_TYPE=Release",
+          f"-DMODEL_IDENTIFIER={model.identifier}"], log)
     _run([cmake, "--build", str(build_dir), "--config", "Release"], log)
-    name = codegen.MODEL_IDENTIFIER + fmpy.sharedLibraryExtension
+    name = model.identifier + fmpy.sharedLibraryExtension
     for candidate in (build_dir / name, build_dir / "Release" / name):
         if candidate.exists():
             return candidate
     raise BuildError(f"the build finished but {name} is not in {build_dir}")
 
 
-def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Path | None = None) -> Path:
-    """Build the FMU (both interfaces) and return its path.
+def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Path | None = None,
+              model: FMUModel = BIPED) -> Path:
+    """Build the FMU of `model` (the biped: both interfaces) and return its path.
 
     With `with_sources` the C sources go into sources/ and are listed in
     modelDescription.xml, so another platform can compile the FMU.
     """
-    out = Path(out) if out else default_fmu_path()
+    out = Path(out) if out else default_fmu_path(model)
     out.parent.mkdir(parents=True, exist_ok=True)
     if work_dir:
         work = Path(work_dir)
@@ -126,12 +122,11 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
     else:  # a folder of its own, so two processes building at once do not clash
         work = Path(tempfile.mkdtemp(prefix=f".{out.stem}-build-", dir=out.parent))
     tree = work / "sources"
-    guid = write_sources(tree)
-    lib = compile_tree(tree, work / "build")
-    table = load()
+    guid = write_sources(tree, model)
+    lib = compile_tree(tree, work / "build", model)
     xml = description.model_description(
-        table, guid, biped.functions()["jacobian"],
-        source_files=source_files(tree) if with_sources else None)
+        model.table, guid, model.functions("")[model.jacobian],
+        source_files=source_files(tree) if with_sources else None, model=model)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", xml)
@@ -145,9 +140,9 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
     return out
 
 
-def ensure_fmu() -> Path:
-    """The cached FMU for the installed sources, built on first use."""
-    path = default_fmu_path()
+def ensure_fmu(model: FMUModel = BIPED) -> Path:
+    """The cached FMU of `model` for the installed sources, built on first use."""
+    path = default_fmu_path(model)
     if not path.exists():
-        build_fmu(path)
+        build_fmu(path, model=model)
     return path

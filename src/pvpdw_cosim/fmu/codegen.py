@@ -1,7 +1,8 @@
-"""Generate the model's C code: CasADi functions plus a header written from the variable table.
+"""Generate a model's C code: CasADi functions plus a header written from the variable table.
 
-The hand-written FMI layer (fmu_build/fmi2_biped.c) includes `model_vars.h` and the
-CasADi header; it never names a value reference or a start value itself.
+The hand-written FMI layer (fmu_build/fmi2_biped.c for the biped) includes `model_vars.h`
+and the CasADi header; it never names a value reference or a start value itself. Every
+function takes the model (pvpdw_cosim.fmu.model.FMUModel); the default is the biped.
 """
 from __future__ import annotations
 
@@ -11,12 +12,12 @@ from pathlib import Path
 
 import casadi as ca
 
-from pvpdw_cosim.model import biped
-from pvpdw_cosim.model.variables import Table, load
+from pvpdw_cosim.fmu.model import BIPED, FMUModel
+from pvpdw_cosim.model.variables import Table
 
-MODEL_IDENTIFIER = "pvpdw_biped"
-C_PREFIX = "pvpdw_"
-MODEL_C = "pvpdw_model.c"
+MODEL_IDENTIFIER = BIPED.identifier
+C_PREFIX = BIPED.c_prefix
+MODEL_C = BIPED.model_c
 VARS_H = "model_vars.h"
 SIZES_H = "model_sizes.h"
 
@@ -36,10 +37,10 @@ def _c_ident(name: str) -> str:
     return name.replace("(", "_").replace(")", "")
 
 
-def generate_model_c(out_dir: Path) -> dict[str, ca.Function]:
-    """Write pvpdw_model.c/.h (all model functions in one file) into out_dir."""
-    fns = biped.functions(prefix=C_PREFIX)
-    cg = ca.CodeGenerator(MODEL_C, {"with_header": True, "casadi_real": "double"})
+def generate_model_c(out_dir: Path, model: FMUModel = BIPED) -> dict[str, ca.Function]:
+    """Write the model's C file and header (all its functions in one file) into out_dir."""
+    fns = model.functions(model.c_prefix)
+    cg = ca.CodeGenerator(model.model_c, {"with_header": True, "casadi_real": "double"})
     for f in fns.values():
         cg.add(f)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -47,38 +48,43 @@ def generate_model_c(out_dir: Path) -> dict[str, ca.Function]:
     return fns
 
 
-def guid(out_dir: Path, table: Table) -> str:
+def guid(out_dir: Path, table: Table, model: FMUModel = BIPED) -> str:
     """A GUID fixed by the generated model, the table and the FMI layer's sources, so FMU
     states serialized by one build are refused by any other."""
     from importlib import resources
-    h = hashlib.sha256((out_dir / MODEL_C).read_bytes())
+    h = hashlib.sha256((out_dir / model.model_c).read_bytes())
     h.update(repr(table.variables).encode())
-    for name in ("fmi2_biped.c", "cosim_solver.c", "cosim_solver.h"):
+    for name in sorted(n for n in set(model.layer.values()) if n.endswith((".c", ".h"))):
         h.update((resources.files("pvpdw_cosim.fmu_build") / name).read_bytes())
     d = h.hexdigest()
     return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
 
 
 def n_indicators(fns: dict[str, ca.Function]) -> int:
-    """Event indicators of the model (heel strike, fall): the size of its indicator function."""
-    return fns["indicators"].size1_out(0)
+    """Event indicators of the model (heel strike, fall): the size of its indicator function
+    (0 for a model without one)."""
+    return fns["indicators"].size1_out(0) if "indicators" in fns else 0
 
 
-def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, model_guid: str) -> None:
+def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, model_guid: str,
+                    model: FMUModel = BIPED) -> None:
     """Write model_sizes.h (counts, work sizes: all the solver needs) and model_vars.h
     (value references, start values, ranges, names, kinds; includes model_sizes.h)."""
     reals = [v for v in table.variables if v.type == "Real"]
+    real_inputs = [v for v in table.section("input") if v.type == "Real"]
+    int_inputs = [v for v in table.section("input") if v.type == "Integer"]
     ints = [v for v in table.variables if v.type == "Integer"]
     bools = [v for v in table.variables if v.type == "Boolean"]
     reals.sort(key=lambda v: v.value_reference)
     params = table.model_parameters
-    header = "/* Generated from model/variables.toml by pvpdw_cosim.fmu.codegen: do not edit. */"
+    header = f"/* Generated from {Path(model.table_path).name} by pvpdw_cosim.fmu.codegen: do not edit. */"
     sizes = [
         header, "#ifndef MODEL_SIZES_H", "#define MODEL_SIZES_H", "",
         f"#define N_REAL {len(reals)}", f"#define N_INTEGER {len(ints)}",
         f"#define N_BOOLEAN {len(bools)}",
         f"#define N_STATES {len(table.section('state'))}",
-        f"#define N_INPUTS {len(table.section('input'))}",
+        f"#define N_INPUTS {len(real_inputs)}",
+        f"#define N_INTEGER_INPUTS {len(int_inputs)}",
         f"#define N_OUTPUTS {len(table.section('output'))}",
         f"#define N_PARAMS {len(params)}",
         f"#define N_INDICATORS {n_indicators(fns)}",
@@ -92,7 +98,7 @@ def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, mo
     lines = [
         header, "#ifndef MODEL_VARS_H", "#define MODEL_VARS_H", "#include <math.h>", "",
         f'#include "{SIZES_H}"', "",
-        f'#define MODEL_IDENTIFIER_STR "{MODEL_IDENTIFIER}"',
+        f'#define MODEL_IDENTIFIER_STR "{model.identifier}"',
         f'#define MODEL_GUID "{model_guid}"',
         "",
         "enum { " + ", ".join(f"KIND_{k.upper()}" for k in KINDS) + " };",
@@ -124,24 +130,27 @@ def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, mo
     arr("int", "REAL_MIN_EXCL", [str(int(v.min_exclusive)) for v in reals])
     arr("int", "REAL_MAX_EXCL", [str(int(v.max_exclusive)) for v in reals])
     arr("char*", "INTEGER_NAME", [f'"{v.name}"' for v in ints] or ['""'])
+    arr("int", "INTEGER_KIND", [f"KIND_{v.section.upper()}" for v in ints] or ["-1"])
+    arr("int", "INTEGER_START", [str(int(v.start or 0)) for v in ints] or ["0"])
     arr("char*", "BOOLEAN_NAME", [f'"{v.name}"' for v in bools] or ['""'])
     arr("int", "BOOLEAN_START", [str(int(bool(v.start))) for v in bools] or ["0"])
     arr("int", "BOOLEAN_PARAM_INDEX", [str(index_in_kind[v.name]) for v in bools] or ["-1"])
-    for kind, key in (("state", "STATE"), ("input", "INPUT"), ("output", "OUTPUT"),
-                      ("derivative", "DERIVATIVE")):
-        arr("int", f"{key}_VR", [str(v.value_reference) for v in table.section(kind)])
+    for key, rows in (("STATE", table.section("state")), ("INPUT", real_inputs),
+                      ("INTEGER_INPUT", int_inputs), ("OUTPUT", table.section("output")),
+                      ("DERIVATIVE", table.section("derivative"))):
+        arr("int", f"{key}_VR", [str(v.value_reference) for v in rows] or ["-1"])
     step_reals = [v for v in table.section("step") if v.type == "Real"]
     lines.append(f"#define N_STEP_REAL {len(step_reals)}")
-    arr("int", "STEP_REAL_VR", [str(v.value_reference) for v in step_reals])
-    arr("int", "PARAM_VR", [str(v.value_reference) if v.type == "Real" else "-1" for v in params])
+    arr("int", "STEP_REAL_VR", [str(v.value_reference) for v in step_reals] or ["-1"])
+    arr("int", "PARAM_VR", [str(v.value_reference) if v.type == "Real" else "-1" for v in params] or ["-1"])
     lines += ["", "#endif", ""]
     (out_dir / VARS_H).write_text("\n".join(lines))
 
 
-def generate(out_dir: Path, table: Table | None = None) -> str:
+def generate(out_dir: Path, table: Table | None = None, model: FMUModel = BIPED) -> str:
     """Generate all model C into out_dir; return the GUID."""
-    table = table or load()
-    fns = generate_model_c(out_dir)
-    model_guid = guid(out_dir, table)
-    generate_vars_h(out_dir, fns, table, model_guid)
+    table = table or model.table
+    fns = generate_model_c(out_dir, model)
+    model_guid = guid(out_dir, table, model)
+    generate_vars_h(out_dir, fns, table, model_guid, model)
     return model_guid

@@ -1,4 +1,7 @@
-"""Write modelDescription.xml from the variable table and the model's Jacobian sparsity."""
+"""Write modelDescription.xml from the variable table and the model's Jacobian sparsity.
+
+The model (pvpdw_cosim.fmu.model.FMUModel, default the biped) gives the identifier, the
+description, the interfaces it offers and its log categories."""
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -6,8 +9,8 @@ import xml.etree.ElementTree as ET
 import casadi as ca
 
 from pvpdw_cosim import __version__
-from pvpdw_cosim.fmu.codegen import MODEL_IDENTIFIER, n_indicators
-from pvpdw_cosim.model import biped
+from pvpdw_cosim.fmu.codegen import n_indicators
+from pvpdw_cosim.fmu.model import BIPED, FMUModel
 from pvpdw_cosim.model.variables import Table, Variable
 
 # SI base-unit exponents of the units the table uses (FMI 2 BaseUnit attributes)
@@ -19,12 +22,7 @@ UNITS: dict[str, dict[str, int]] = {
     "N.s": {"kg": 1, "m": 1, "s": -1}, "1": {},
 }
 
-LOG_CATEGORIES = {
-    "logEvents": "heel strikes and other events",
-    "logStatusWarning": "falls and non-physical impacts",
-    "logStatusError": "rejected calls and invalid values",
-    "logAll": "everything",
-}
+LOG_CATEGORIES = BIPED.log_categories
 
 
 def _fmt(value: float | bool) -> str:
@@ -58,7 +56,7 @@ def _dependencies(table: Table, jacobian: ca.Function, index_of: dict[str, int])
     """For each derivative and continuous output: the states and inputs it depends on."""
     sp = jacobian.sparsity_out(0)
     rows = [f"der({s.name})" for s in table.section("state")] + table.names("output")
-    cols = table.names("state") + table.names("input")
+    cols = table.names("state") + [v.name for v in table.section("input") if v.type == "Real"]
     deps: dict[str, list[int]] = {r: [] for r in rows}
     for r, c in zip(*sp.get_triplet()):
         deps[rows[r]].append(index_of[cols[c]])
@@ -66,26 +64,32 @@ def _dependencies(table: Table, jacobian: ca.Function, index_of: dict[str, int])
 
 
 def model_description(table: Table, guid: str, jacobian_sparsity: ca.Function,
-                      source_files: list[str] | None = None) -> str:
-    """The modelDescription.xml text for one FMU offering both interfaces."""
+                      source_files: list[str] | None = None, model: FMUModel = BIPED) -> str:
+    """The modelDescription.xml text of `model`: co-simulation, and model exchange if the
+    model offers it."""
     index_of = {v.name: i + 1 for i, v in enumerate(table.variables)}
+    flag = {True: "true", False: "false"}
     root = ET.Element("fmiModelDescription", {
-        "fmiVersion": "2.0", "modelName": MODEL_IDENTIFIER, "guid": guid,
-        "description": "Asano & Luo's biped with semicircular feet and a torso on a bisecting "
-                       "hip mechanism, driven by pseudo virtual passive dynamic walking",
+        "fmiVersion": "2.0", "modelName": model.identifier, "guid": guid,
+        "description": model.description,
         "generationTool": f"pvpdw-cosim {__version__} (CasADi {ca.__version__})",
         "variableNamingConvention": "structured",
-        "numberOfEventIndicators": str(n_indicators(biped.functions())),
+        "numberOfEventIndicators": str(n_indicators(model.functions(""))),
     })
-    common = {"modelIdentifier": MODEL_IDENTIFIER, "canGetAndSetFMUstate": "true",
-              "canSerializeFMUstate": "true", "providesDirectionalDerivative": "true",
+    common = {"modelIdentifier": model.identifier,
+              "canGetAndSetFMUstate": flag[model.can_get_set_state],
+              "canSerializeFMUstate": flag[model.can_get_set_state],
+              "providesDirectionalDerivative": flag[model.provides_directional_derivative],
               "canNotUseMemoryManagementFunctions": "false"}
-    me = ET.SubElement(root, "ModelExchange", {**common, "completedIntegratorStepNotNeeded": "true"})
-    cs = ET.SubElement(root, "CoSimulation", {
+    elements = []
+    if model.model_exchange:
+        elements.append(ET.SubElement(root, "ModelExchange",
+                                      {**common, "completedIntegratorStepNotNeeded": "true"}))
+    elements.append(ET.SubElement(root, "CoSimulation", {
         **common, "canHandleVariableCommunicationStepSize": "true",
-        "canInterpolateInputs": "false", "maxOutputDerivativeOrder": "0"})
+        "canInterpolateInputs": "false", "maxOutputDerivativeOrder": "0"}))
     if source_files:
-        for element in (me, cs):
+        for element in elements:
             files = ET.SubElement(element, "SourceFiles")
             for name in source_files:
                 ET.SubElement(files, "File", name=name)
@@ -97,22 +101,26 @@ def model_description(table: Table, guid: str, jacobian_sparsity: ca.Function,
         unit = ET.SubElement(units, "Unit", name=u)
         ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
     cats = ET.SubElement(root, "LogCategories")
-    for name, desc in LOG_CATEGORIES.items():
+    for name, desc in model.log_categories.items():
         ET.SubElement(cats, "Category", name=name, description=desc)
-    ET.SubElement(root, "DefaultExperiment", startTime="0", stopTime="30", stepSize="0.01")
+    ET.SubElement(root, "DefaultExperiment", model.default_experiment)
     mv = ET.SubElement(root, "ModelVariables")
     for v in table.variables:
         mv.append(_scalar(v, index_of))
     deps = _dependencies(table, jacobian_sparsity, index_of)
+    triggers = [index_of[v.name] for v in table.section("input") if v.type == "Integer"]
+    for name in table.names("output"):   # an Integer input (a trigger) acts on every output
+        deps[name] = " ".join(str(i) for i in sorted({int(i) for i in deps[name].split()} | set(triggers)))
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
     for v in table.variables:
         if v.causality == "output":
             ET.SubElement(outs, "Unknown", index=str(index_of[v.name]),
                           dependencies=deps.get(v.name, ""))
-    ders = ET.SubElement(ms, "Derivatives")
-    for v in table.section("derivative"):
-        ET.SubElement(ders, "Unknown", index=str(index_of[v.name]), dependencies=deps[v.name])
+    if table.section("derivative"):
+        ders = ET.SubElement(ms, "Derivatives")
+        for v in table.section("derivative"):
+            ET.SubElement(ders, "Unknown", index=str(index_of[v.name]), dependencies=deps[v.name])
     init = ET.SubElement(ms, "InitialUnknowns")
     for v in table.variables:
         if v.causality == "output" or v.section == "derivative":
