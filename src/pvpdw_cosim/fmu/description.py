@@ -47,7 +47,7 @@ def _scalar(v: Variable, index_of: dict[str, int]) -> ET.Element:
         if v.max is not None:
             attrs["max"] = _fmt(v.max)
     if v.start is not None and v.initial != "calculated":
-        attrs["start"] = _fmt(v.start)
+        attrs["start"] = str(int(v.start)) if v.type == "Integer" else _fmt(v.start)
     ET.SubElement(sv, v.type, attrs)
     return sv
 
