@@ -115,11 +115,13 @@ class StepLayout:
         return self.pack(y0, T, np.asarray(path(tc))[:NX], np.asarray(path(tb))[:NX])
 
 
-def step_function(scheme: Scheme) -> ca.Function:
+def step_function(scheme: Scheme, with_inputs: bool = False) -> ca.Function:
     """F(w, p) -> (r, y_next): a step's collocation/continuity/guard residual and its map.
 
     Built in MX with the ode mapped over all collocation points, so its size (and the C code
-    generated from it) does not grow with the number of elements.
+    generated from it) does not grow with the number of elements. With `with_inputs` it is
+    F(w, p, u): the biped's inputs u (u1_ext, u2_ext, dphi) held constant over the step
+    instead of zero, for sensitivities with respect to them.
     """
     N, d = scheme.elements, scheme.degree
     lay = StepLayout(scheme)
@@ -131,9 +133,10 @@ def step_function(scheme: Scheme) -> ca.Function:
     Xb = ca.reshape(w[lay.Xb], NX, N)
     x0 = ca.vertcat(ca.DM(mf.section_embedding()) @ y0, 0)
     starts = ca.horzcat(x0, Xb[:, :N - 1])
+    u = ca.MX.sym("u", mf.N_INPUT) if with_inputs else ca.DM.zeros(mf.N_INPUT)
     ode = mf.functions()["ode"].map(N * d)
     full = ca.vertcat(Xc, ca.MX.zeros(mf.N_STATE - NX, N * d))
-    F = ode(full, ca.DM.zeros(mf.N_INPUT, N * d), ca.repmat(p, 1, N * d))[:NX, :]
+    F = ode(full, ca.repmat(u, 1, N * d), ca.repmat(p, 1, N * d))[:NX, :]
     eye = np.eye(N)
     colloc = (starts @ ca.sparsify(ca.DM(np.kron(eye, C[0:1, :])))
               + Xc @ ca.sparsify(ca.DM(np.kron(eye, C[1:, :]))) - (T / N) * F)
@@ -144,6 +147,9 @@ def step_function(scheme: Scheme) -> ca.Function:
     x_plus = mf.functions()["impact"](x6, p)[0]
     y_next = x_plus[mf.SECTION]
     r = ca.vertcat(ca.vec(colloc), ca.vec(cont), guard)
+    if with_inputs:
+        return ca.Function("pvpdw_colloc_step_u", [w, p, u], [r, y_next], ["w", "p", "u"],
+                           ["r", "y_next"])
     return ca.Function("pvpdw_colloc_step", [w, p], [r, y_next], ["w", "p"], ["r", "y_next"])
 
 
@@ -168,6 +174,16 @@ class StepModel:
         w, p = ca.MX.sym("w", f.sparsity_in(0)), ca.MX.sym("p", f.sparsity_in(1))
         out = jac(w, p, *f(w, p))
         return ca.Function("pvpdw_colloc_step_jac", [w, p], list(out))
+
+    @cached_property
+    def input_jacobian(self) -> ca.Function:
+        """(w, p, u) -> (dr/dw, dr/du, dy_next/dw, dy_next/du) of the step with the biped's
+        inputs u held over it (step_function(with_inputs=True)), sparse."""
+        f = step_function(self.scheme, with_inputs=True)
+        w, p, u = (ca.MX.sym(n, f.sparsity_in(i)) for i, n in enumerate("wpu"))
+        r, y = f(w, p, u)
+        out = [ca.jacobian(r, w), ca.jacobian(r, u), ca.jacobian(y, w), ca.jacobian(y, u)]
+        return ca.Function("pvpdw_colloc_step_ujac", [w, p, u], out)
 
 
 _STEP_MODELS: dict[tuple[Scheme, bool], StepModel] = {}

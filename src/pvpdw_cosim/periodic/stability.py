@@ -43,6 +43,23 @@ def step_sensitivity(step: StepModel, w: np.ndarray, p: np.ndarray) -> StepSensi
     return StepSensitivity(np.asarray(A), np.vstack([np.eye(NY), dz]))
 
 
+def input_sensitivity(step: StepModel, w: np.ndarray, p: np.ndarray,
+                      u: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the step map y_next(y0, u) at a solved step w, the biped's inputs u held over
+    the step (default 0): A = dy_next/dy0 (3x3), B = dy_next/du (3 x inputs).
+
+    Both from one Jacobian of the collocation equations and one sparse LU of r_z:
+    dz/d(y0, u) = -r_z^-1 [r_y0, r_u], then y_next's total derivatives. At u = 0, A is
+    `step_sensitivity`'s A.
+    """
+    u = np.zeros(step.input_jacobian.size1_in(2)) if u is None else np.asarray(u, float)
+    r_w, r_u, y_w, y_u = (to_scipy(m) for m in step.input_jacobian(w, p, u))
+    r_z = r_w[:, NY:].tocsc()
+    dz = -spla.splu(r_z).solve(np.hstack([r_w[:, :NY].toarray(), r_u.toarray()]))
+    total = np.hstack([y_w[:, :NY].toarray(), y_u.toarray()]) + y_w[:, NY:] @ dz
+    return np.asarray(total[:, :NY]), np.asarray(total[:, NY:])
+
+
 def cycle_sensitivities(step: StepModel, W: np.ndarray, k: int, p: np.ndarray) -> list[StepSensitivity]:
     """Sensitivities of each of the k steps of a k-period solution W."""
     n = step.layout.size
