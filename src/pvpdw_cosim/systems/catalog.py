@@ -1,0 +1,68 @@
+"""The systems the package writes as .ssp files.
+
+pvpdw       the biped with pvpdw_on = false, driven by the PVPDW-law controller FMU
+            (biped.thetaH -> law.thetaH, law.u1 -> biped.u1_ext, law.u2 -> biped.u2_ext)
+stabilized  the biped with its own law, and the step-to-step controller FMU acting on its
+            slope-angle offset (biped.step_count, theta1_plus, dtheta1_plus, dtheta2_plus ->
+            stepcontrol; stepcontrol.dphi -> biped.dphi), gains for the given parameters
+
+Both start the biped on the 1-period gait of the given parameters (its post-impact state is
+bound as the biped's start values).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from pvpdw_cosim import params as parameters
+from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.model.variables import load
+from pvpdw_cosim.params import STATES
+from pvpdw_cosim.systems import controllers
+from pvpdw_cosim.systems.ssp import Component, System, fmu_connectors
+
+SYSTEMS = ("pvpdw", "stabilized")
+PLANT = "biped"
+STEP_SIGNALS = ("step_count", "theta1_plus", "dtheta1_plus", "dtheta2_plus")
+
+
+def _biped_values(overrides: Mapping[str, object], state) -> dict:
+    values = {k: v for k, v in parameters.check(overrides).items()}
+    values.update({n: float(x) for n, x in zip(STATES, state)})
+    return values
+
+
+def make_system(name: str, overrides: Mapping[str, object] | None = None,
+                dphi_max: float | None = None, step_size: float = 1e-3) -> tuple[System, dict]:
+    """The system `name` for the parameters `overrides`; (System, info about the gait)."""
+    from pvpdw_cosim.periodic import solve_periodic_gait
+    if name not in SYSTEMS:
+        raise InputError(f"unknown system {name!r}; systems are: {', '.join(SYSTEMS)}")
+    over = dict(parameters.check(overrides))
+    for key in ("pvpdw_on",):
+        if key in over:
+            raise InputError(f"{key} is set by the system {name!r}, not by --param")
+    gait = solve_periodic_gait(1, over)
+    info = {"params": over, "state_plus": gait.state_plus.tolist(), "cycle_SR": gait.cycle_SR,
+            "multipliers": [[float(m.real), float(m.imag)] for m in gait.multipliers]}
+    biped_fmu = controllers.fmu_path("biped")
+    if name == "pvpdw":
+        law_fmu = controllers.fmu_path("pvpdw_law")
+        law_names = load(controllers.PVPDW_LAW.table_path).names("parameter")
+        p = parameters.full(over)
+        biped = Component(PLANT, biped_fmu, {**_biped_values(over, gait.state_plus), "pvpdw_on": False},
+                          fmu_connectors(biped_fmu))
+        law = Component("law", law_fmu, {n: float(p[n]) for n in law_names}, fmu_connectors(law_fmu))
+        conns = [(PLANT, "thetaH", "law", "thetaH"), ("law", "u1", PLANT, "u1_ext"),
+                 ("law", "u2", PLANT, "u2_ext")]
+        desc = "The PVPDW biped driven by the PVPDW law as a controller FMU of its own"
+        return System(name, [biped, law], conns, desc, step_size), info
+    from pvpdw_cosim.systems.stepcontrol import design
+    ctrl = design(over, dphi_max, gait=gait)
+    info |= {"controller": ctrl.to_dict()}
+    sc_fmu = controllers.fmu_path("stepcontrol")
+    biped = Component(PLANT, biped_fmu, _biped_values(over, gait.state_plus), fmu_connectors(biped_fmu))
+    sc = Component("stepcontrol", sc_fmu, ctrl.fmu_parameters(), fmu_connectors(sc_fmu))
+    conns = [(PLANT, s, "stepcontrol", s) for s in STEP_SIGNALS] + [("stepcontrol", "dphi", PLANT, "dphi")]
+    desc = ("The PVPDW biped with the step-to-step controller holding its 1-period gait "
+            "(deadbeat gain on the post-impact section state, acting on dphi)")
+    return System(name, [biped, sc], conns, desc, step_size), info
