@@ -108,8 +108,10 @@ class Simulator:
                 self.fmu.setReal([self.vr[name]], [float(value)])
 
     def start(self, state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
-              tol: float = 1e-10, u_ext: tuple[float, float] = (0.0, 0.0)) -> None:
-        """Reset the instance and initialize it at `state` (post-impact) with `params`."""
+              tol: float = 1e-10, u_ext: tuple[float, float] = (0.0, 0.0),
+              inputs: Mapping[str, float] | None = None) -> None:
+        """Reset the instance and initialize it at `state` (post-impact) with `params`;
+        `inputs` sets other inputs by name (e.g. dphi), held over the run."""
         params = parameters.check(params)
         state = tuple(state) if state is not None else default_state()
         if len(state) != 4 or not all(math.isfinite(s) for s in state):
@@ -119,7 +121,7 @@ class Simulator:
         self._fresh = False
         self.messages.clear()
         self._set(params)
-        self._set({"tol": tol, "u1_ext": u_ext[0], "u2_ext": u_ext[1]})
+        self._set({"tol": tol, "u1_ext": u_ext[0], "u2_ext": u_ext[1], **(inputs or {})})
         self._set(dict(zip(STATES, state)))
         self.fmu.setupExperiment(startTime=0.0)
         try:
@@ -163,7 +165,7 @@ class Simulator:
     def run(self, n_steps: int | None = None, t_end: float | None = None,
             state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
             tol: float = 1e-10, series_dt: float | None = None,
-            u_ext: tuple[float, float] = (0.0, 0.0)) -> Run:
+            u_ext: tuple[float, float] = (0.0, 0.0), inputs: Mapping[str, float] | None = None) -> Run:
         """Simulate until `n_steps` heel strikes or time `t_end` (whichever comes first).
 
         Without `series_dt` the communication step follows the gait (0.8 of the last step
@@ -179,7 +181,7 @@ class Simulator:
             raise ValueError(f"t_end must be positive, got {t_end}")
         if series_dt is not None and not series_dt > 0:
             raise ValueError(f"series_dt must be positive, got {series_dt}")
-        self.start(state, params, tol, u_ext)
+        self.start(state, params, tol, u_ext, inputs)
         run = Run()
         t_stop = math.inf if t_end is None else t_end
         n_max = math.inf if n_steps is None else n_steps
@@ -245,9 +247,9 @@ class Simulator:
         return self.run(n_steps=n, **kw)
 
     def step_map(self, state: Sequence[float], params: Mapping[str, float] | None = None,
-                 n: int = 1, tol: float = 1e-12) -> np.ndarray:
+                 n: int = 1, tol: float = 1e-12, inputs: Mapping[str, float] | None = None) -> np.ndarray:
         """The post-impact state after `n` steps from post-impact `state` (NaNs on a fall)."""
-        r = self.run(n_steps=n, state=state, params=params, tol=tol)
+        r = self.run(n_steps=n, state=state, params=params, tol=tol, inputs=inputs)
         if r.fell or len(r.steps) < n:
             return np.full(4, np.nan)
         return np.array(r.steps[-1]["state_plus"])

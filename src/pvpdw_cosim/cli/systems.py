@@ -23,7 +23,8 @@ def cmd_system(args: argparse.Namespace) -> int:
         print(path)
         if "controller" in info:
             c = info["controller"]
-            mus = ", ".join(f"{m[0]:.6f}" + (f"{m[1]:+.6f}j" if m[1] else "") for m in c["open_loop_multipliers"])
+            mus = ", ".join(f"{m[0]:.6f}" + (f"{m[1]:+.6f}j" if m[1] else "")
+                            for m in c["open_loop_multipliers"])
             print(f"held 1-period gait: multipliers {mus}; deadbeat gain K = "
                   + ", ".join(f"{k:.6g}" for k in c["K"]) + f", |dphi| <= {c['dphi_max']:g} rad")
     return 0
@@ -49,7 +50,8 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     from pvpdw_cosim.cycle import cycle_values
     if args.json:
         out = run.to_dict() | {"file": str(args.file),
-                               "cycle_last_2": cycle_values(run.steps[-2:], p) if len(run.steps) >= 2 else None}
+                               "cycle_last_2": (cycle_values(run.steps[-2:], p)
+                                                if len(run.steps) >= 2 else None)}
         print(json.dumps(out, indent=1))
         return 1 if run.fell else 0
     print(f"{args.file}: {run.ordering}, step {run.step_size:g} s, {len(run.steps)} heel strikes, "
@@ -61,6 +63,15 @@ def cmd_cosim(args: argparse.Namespace) -> int:
     if run.fell:
         print(f"FELL: {run.reason}")
         return 1
+    return 0
+
+
+def cmd_system_study(args: argparse.Namespace) -> int:
+    from pvpdw_cosim.systems.study import run_all
+    res = run_all(args.out, quick=args.quick)
+    for f in res["figures"]:
+        print(f)
+    print(f"{args.out}/systems_study.json")
     return 0
 
 
@@ -105,3 +116,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the run as JSON")
     p.set_defaults(func=cmd_cosim)
 
+    p = sub.add_parser("system-study", help="the communication-step and controller measurements",
+                       description="Run the measurements of docs/systems.md (communication step, "
+                       "masters, holding the 1-period gait, the l_T range for R = 0.3, torque "
+                       "pulses) and write systems_study.json and three figures to --out "
+                       "(about 5 minutes on 2 cores; --quick: a coarse version).")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--quick", action="store_true", help="fewer step sizes and l_T values")
+    p.set_defaults(func=cmd_system_study)

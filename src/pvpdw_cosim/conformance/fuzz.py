@@ -144,6 +144,8 @@ class Fuzzer:
         self.der_vr = [d.variable.valueReference for d in md.derivatives]
         self.nx = len(md.derivatives)
         self.nz = md.numberOfEventIndicators
+        # the interface types the FMU offers (a co-simulation-only FMU refuses model exchange)
+        self.kinds = [k for k, e in ((ME, md.modelExchange), (CS, md.coSimulation)) if e is not None]
         # callbacks: with a logger (through fmpy's proxy, which formats the varargs), and without
         from fmpy import calloc, free
         self._logger = fmi2CallbackLoggerTYPE(self._log)
@@ -267,7 +269,7 @@ class Fuzzer:
         self.messages.clear()
         handle = self.call("fmi2Instantiate", None, name, kind, guid, self.rng.choice([b"file:///tmp", b"", None]),
                            cb_ptr, self.rng.choice([0, 1]), self.rng.choice([0, 1]))
-        valid = guid == self.guid and kind in (ME, CS) and cb_ptr is not None and cb is not self.cb_noalloc
+        valid = guid == self.guid and kind in self.kinds and cb_ptr is not None and cb is not self.cb_noalloc
         if handle and not valid:
             self.violation(f"fmi2Instantiate accepted kind={kind} guid={guid!r} callbacks={'NULL' if cb_ptr is None else 'set'}")
         if not handle and valid:

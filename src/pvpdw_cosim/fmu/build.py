@@ -20,8 +20,8 @@ import casadi as ca
 import fmpy
 
 from pvpdw_cosim import __version__
-from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.errors import BuildError
+from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.fmu.model import BIPED, FMUModel
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")

@@ -27,7 +27,7 @@ STEP_SIGNALS = ("step_count", "theta1_plus", "dtheta1_plus", "dtheta2_plus")
 
 def _biped_values(overrides: Mapping[str, object], state) -> dict:
     values = {k: v for k, v in parameters.check(overrides).items()}
-    values.update({n: float(x) for n, x in zip(STATES, state)})
+    values.update({n: float(x) for n, x in zip(STATES, state, strict=False)})
     return values
 
 

@@ -151,7 +151,8 @@ class Master:
                 if vtype is None or cb not in self.units[b].var:
                     raise InputError(f"connection {a}.{ca_} -> {b}.{cb} names no variable")
                 groups.setdefault((a, b, vtype), []).append((ca_, cb))
-            self.links = [_Link(self.units[a], self.units[b], t, pairs) for (a, b, t), pairs in groups.items()]
+            self.links = [_Link(self.units[a], self.units[b], t, pairs)
+                          for (a, b, t), pairs in groups.items()]
         except BaseException:
             self.close()
             raise
@@ -206,7 +207,7 @@ class Master:
             state[1] = -state[0]
             state[2] += perturb
             state[3] += perturb
-            plant.update(zip(STATES, state))
+            plant.update(zip(STATES, state, strict=False))
         return values, tuple(state)
 
     # ------------------------------------------------------------------ the run
@@ -260,7 +261,7 @@ class Master:
                     self._transfer(self._links_into(n))
                 if n == self.plant:   # the plant's inputs over this step, for the record
                     p.get["Real"](p.c, self._in_vr, len(self._in_names), self._in)
-                    inputs_now = dict(zip(self._in_names, self._in[:]))
+                    inputs_now = dict(zip(self._in_names, self._in[:], strict=False))
                 statuses[n] = self.units[n].do_step(self.units[n].c, t, h, fmi2True)
                 if statuses[n] == fmi2Discard:
                     break
@@ -274,7 +275,7 @@ class Master:
             if new > count:
                 p.get["Real"](p.c, self._rec_vr, len(self._rec), self._rec)
                 values_now = self._rec[:]
-                rec = dict(zip(STEP_FIELDS, values_now[:len(STEP_FIELDS)]))
+                rec = dict(zip(STEP_FIELDS, values_now[:len(STEP_FIELDS)], strict=False))
                 rec["state_plus"] = tuple(values_now[len(STEP_FIELDS):])
                 rec["step"] = new
                 rec.update(inputs_now)
@@ -284,7 +285,8 @@ class Master:
                 count = new
             if statuses.get(self.plant) == fmi2Discard:
                 run.fell = True
-                run.reason = next((m for n, s, m in reversed(self.messages) if n == self.plant and s >= fmi2Warning),
+                run.reason = next((m for n, s, m in reversed(self.messages)
+                                   if n == self.plant and s >= fmi2Warning),
                                   "the biped's step was discarded")
                 t = p.fmu.getRealStatus(2)
                 break
@@ -338,7 +340,7 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
             state[3] += perturb
         ex = CosimExecution.from_ssp_file(str(f.path.resolve()), step_size=step_ns)
         index = ex.slave_index_from_instance_name(plant.name)
-        for n, x in zip(STATES, state):
+        for n, x in zip(STATES, state, strict=False):
             if not ex.real_initial_value(index, vr[n], x):
                 raise FMUError(f"libcosim refused the start value {n} = {x}")
         observer = CosimObserver.create_last_value()
@@ -356,11 +358,12 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
                     run.reason = f"libcosim: {ex.status()}"
                     break
                 k += 1
-                now_inputs = dict(zip(inputs, observer.last_real_values(index, [vr[n] for n in inputs])))
+                now = observer.last_real_values(index, [vr[n] for n in inputs])
+                now_inputs = dict(zip(inputs, now, strict=False))
                 new = observer.last_integer_values(index, [vr["step_count"]])[0]
                 if new > count:
                     values = observer.last_real_values(index, [vr[n] for n in names])
-                    rec = dict(zip(STEP_FIELDS, values[:len(STEP_FIELDS)]))
+                    rec = dict(zip(STEP_FIELDS, values[:len(STEP_FIELDS)], strict=False))
                     rec["state_plus"] = tuple(values[len(STEP_FIELDS):])
                     rec["step"] = new
                     rec.update(prev_inputs or now_inputs)

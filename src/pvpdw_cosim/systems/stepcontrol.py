@@ -26,7 +26,8 @@ import numpy as np
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.model.variables import load
-from pvpdw_cosim.periodic import model_functions as mf, stability
+from pvpdw_cosim.periodic import model_functions as mf
+from pvpdw_cosim.periodic import stability
 from pvpdw_cosim.periodic.gait import PeriodicGait
 
 GAIN_NAMES = ("K_theta1", "K_dtheta1", "K_dtheta2")
@@ -89,8 +90,9 @@ class StepController:
 
     def fmu_parameters(self) -> dict[str, float]:
         """Parameter values of the step-control FMU (model/controllers/step_control.toml)."""
-        return {**dict(zip(GAIN_NAMES, map(float, self.K))),
-                **dict(zip(STAR_NAMES, map(float, self.s_star))), "dphi_max": float(self.dphi_max)}
+        return {**dict(zip(GAIN_NAMES, map(float, self.K), strict=False)),
+                **dict(zip(STAR_NAMES, map(float, self.s_star), strict=False)),
+                "dphi_max": float(self.dphi_max)}
 
     def to_dict(self) -> dict:
         def cplx(mu):

@@ -1,0 +1,318 @@
+"""Measurements on the systems: the communication step, and what the step controller achieves.
+
+communication_step   the `pvpdw` system (biped + PVPDW-law FMU) against the one-FMU biped
+                     for a range of H: errors in heel-strike times, alpha and SR after n
+                     steps, the observed order and the H for a given agreement
+masters_agree        one system, one H, three masters: libcosim, this package's master in
+                     Jacobi ordering (libcosim's algorithm) and in Gauss-Seidel ordering
+hold                 the `stabilized` system started off the gait against the open loop
+lT_range             for which l_T (R = 0.3) the controller holds the 1-period gait
+impulse_rejection    the largest swing-leg torque pulse after which the gait is regained
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pvpdw_cosim.params import STATES
+from pvpdw_cosim.systems.catalog import make_system
+from pvpdw_cosim.systems.master import Master, run_libcosim
+from pvpdw_cosim.systems.ssp import System, write_ssp
+
+SECTION_IDX = [0, 2, 3]
+
+
+def deviation(state_plus: Sequence[float], s_star: Sequence[float]) -> float:
+    """Max norm of the post-impact section state's deviation from the gait's."""
+    return float(np.max(np.abs(np.asarray(state_plus, float)[SECTION_IDX] - np.asarray(s_star, float))))
+
+
+# ---------------------------------------------------------------------------- communication step
+@dataclass
+class StepSizeResult:
+    h: list[float]
+    n_steps: int
+    errors: dict[str, dict[str, list[float]]]      # ordering -> quantity -> error per h
+    order: dict[str, dict[str, float]]              # ordering -> quantity -> fitted slope
+    h_for: dict[str, dict[str, float]]              # ordering -> quantity -> H for `target`
+    target: float
+    h_fit_max: float
+    seconds: dict[str, list[float]] = field(default_factory=dict)
+    errors_step1: dict[str, list[float]] = field(default_factory=dict)   # ordering -> t_impact error, step 1
+    params: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return self.__dict__.copy()
+
+
+def _reference(system: System, n_steps: int) -> list[dict]:
+    """The one-FMU biped (its own PVPDW law) from the system's start state."""
+    from pvpdw_cosim.simulate import Simulator
+    biped = system.component("biped")
+    params = {k: v for k, v in biped.parameters.items() if k not in STATES and k != "pvpdw_on"}
+    state = [biped.parameters[n] for n in STATES]
+    with Simulator(biped.fmu) as sim:
+        run = sim.run_steps(n_steps, state=state, params=params)
+    if run.fell or len(run.steps) < n_steps:
+        raise RuntimeError(f"the one-FMU reference fell: {run.reason}")
+    return run.steps
+
+
+def _errors(steps: list[dict], ref: list[dict], n: int) -> dict[str, float]:
+    if len(steps) < n:
+        return {"t_impact": math.inf, "alpha": math.inf, "SR": math.inf}
+    t = np.array([s["t_impact"] for s in steps[:n]]) - np.array([s["t_impact"] for s in ref[:n]])
+    return {"t_impact": float(np.max(np.abs(t))),
+            "alpha": abs(steps[n - 1]["alpha"] - ref[n - 1]["alpha"]),
+            "SR": abs(steps[n - 1]["SR"] - ref[n - 1]["SR"])}
+
+
+def fit_order(h: Sequence[float], err: Sequence[float]) -> tuple[float, float]:
+    """(p, C) of err = C h^p, least squares in log-log over the finite, nonzero errors."""
+    h, err = np.asarray(h, float), np.asarray(err, float)
+    ok = np.isfinite(err) & (err > 0)
+    p, logc = np.polyfit(np.log(h[ok]), np.log(err[ok]), 1)
+    return float(p), float(math.exp(logc))
+
+
+def communication_step(hs: Sequence[float], n_steps: int = 20,
+                       orderings: Sequence[str] = ("jacobi", "gauss-seidel"),
+                       overrides: Mapping[str, object] | None = None,
+                       target: float = 1e-6, h_fit_max: float = 2e-3) -> StepSizeResult:
+    """The `pvpdw` system against the one-FMU biped for each H in hs; the order is fitted
+    over H <= h_fit_max (the asymptotic range)."""
+    import time
+    system, _ = make_system("pvpdw", overrides)
+    ref = _reference(system, n_steps)
+    errors = {o: {q: [] for q in ("t_impact", "alpha", "SR")} for o in orderings}
+    seconds = {o: [] for o in orderings}
+    first = {o: [] for o in orderings}
+    for o in orderings:
+        with Master(system, o) as m:
+            for h in hs:
+                t0 = time.perf_counter()
+                run = m.run(h, steps=n_steps)
+                seconds[o].append(time.perf_counter() - t0)
+                first[o].append(_errors(run.steps, ref, 1)["t_impact"])
+                for q, e in _errors(run.steps, ref, n_steps).items():
+                    errors[o][q].append(e)
+    order, h_for = {}, {}
+    for o in orderings:
+        order[o], h_for[o] = {}, {}
+        small = [i for i, h in enumerate(hs) if h <= h_fit_max]
+        for q, e in errors[o].items():
+            p, c = fit_order([hs[i] for i in small], [e[i] for i in small])
+            order[o][q] = p
+            h_for[o][q] = (target / c) ** (1.0 / p)
+    return StepSizeResult(list(map(float, hs)), n_steps, errors, order, h_for, target, h_fit_max,
+                          seconds, first, dict(overrides or {}))
+
+
+def masters_agree(name: str = "pvpdw", h: float = 0.01, n_steps: int = 20,
+                  perturb: float | None = None, out_dir: str | Path | None = None) -> dict:
+    """Heel-strike times of one system at one H from libcosim and the package's master in
+    both orderings; the largest differences between them."""
+    import tempfile
+    system, _ = make_system(name)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_ssp(system, out_dir or tmp)
+        runs = {"libcosim": run_libcosim(path, h, steps=n_steps, perturb=perturb)}
+        for o in ("jacobi", "gauss-seidel"):
+            with Master(system, o) as m:
+                runs[o] = m.run(h, steps=n_steps, perturb=perturb)
+    t = {k: np.array(r.column("t_impact")) for k, r in runs.items()}
+    n = min(len(v) for v in t.values())
+    diff = {f"{a} - {b}": float(np.max(np.abs(t[a][:n] - t[b][:n])))
+            for a, b in (("libcosim", "jacobi"), ("jacobi", "gauss-seidel"), ("libcosim", "gauss-seidel"))}
+    return {"system": name, "h": h, "steps": n, "max_abs_difference_t_impact": diff,
+            "t_impact": {k: v[:n].tolist() for k, v in t.items()}}
+
+
+# ---------------------------------------------------------------------------- the controller
+def hold(overrides: Mapping[str, object] | None = None, perturb: float = 1e-3, n_steps: int = 200,
+         h: float = 0.01, ordering: str = "jacobi", window: tuple[int, int] = (100, 200),
+         system: System | None = None, info: dict | None = None, libcosim_path=None) -> dict:
+    """Closed loop (stabilized system) and open loop (the biped alone) from the gait's state
+    offset by `perturb`: deviations per step, the worst over `window`, SR."""
+    from pvpdw_cosim.simulate import Simulator
+    if system is None:
+        system, info = make_system("stabilized", overrides)
+    ctrl = info["controller"]
+    s_star = ctrl["s_star"]
+    if libcosim_path is not None:
+        closed = run_libcosim(libcosim_path, h, steps=n_steps, perturb=perturb)
+    else:
+        with Master(system, ordering) as m:
+            closed = m.run(h, steps=n_steps, perturb=perturb)
+    biped = system.component("biped")
+    params = {k: v for k, v in biped.parameters.items() if k not in STATES}
+    with Simulator(biped.fmu) as sim:
+        open_run = sim.run_steps(n_steps, state=closed.start_state, params=params)
+    dev_c = [deviation(s["state_plus"], s_star) for s in closed.steps]
+    dev_o = [deviation(s["state_plus"], s_star) for s in open_run.steps]
+    a, b = window
+    leaves = next((k + 1 for k, d in enumerate(dev_o) if d > 10 * perturb), None)
+    return {"params": dict(overrides or {}), "perturb": perturb, "h": h, "ordering": closed.ordering,
+            "steps_closed": len(closed.steps), "fell_closed": closed.fell,
+            "steps_open": len(open_run.steps), "fell_open": open_run.fell,
+            "max_deviation_closed_window": max(dev_c[a - 1:b]) if len(dev_c) >= b else math.inf,
+            "window": [a, b], "open_loop_leaves_at_step": leaves,
+            "max_abs_dphi": max(abs(s.get("dphi", 0.0)) for s in closed.steps) if closed.steps else None,
+            "SR_closed_last": closed.steps[-1]["SR"] if closed.steps else None,
+            "cycle_SR_held_gait": info["cycle_SR"],
+            "alpha_closed": [s["alpha"] for s in closed.steps],
+            "alpha_open": [s["alpha"] for s in open_run.steps],
+            "dphi_closed": [s.get("dphi", 0.0) for s in closed.steps],
+            "deviation_closed": dev_c, "deviation_open": dev_o,
+            "alpha_star": float(info["controller"]["s_star"][0] * -1)}
+
+
+def open_loop_attractor(overrides: Mapping[str, object] | None, state: Sequence[float],
+                        transient: int = 300, record: int = 32) -> dict:
+    """The open-loop attractor from `state` by simulation: period and cycle SR."""
+    from pvpdw_cosim.simulate import Simulator
+    from pvpdw_cosim.steady.gait import settle
+    with Simulator() as sim:
+        g = settle(sim, dict(overrides or {}), state, transient, record)
+    return {"period": g.period, "cycle_SR": g.cycle["cycle_SR"], "fell": g.fell}
+
+
+def lT_range(values: Sequence[float], R: float = 0.3, perturb: float = 1e-3, dphi_max: float = 0.01,
+             n_steps: int = 200, h: float = 0.01, tol: float = 1e-6) -> list[dict]:
+    """For each l_T: is the 1-period gait held (within `tol` over steps 100-200 from
+    `perturb` off, |dphi| <= dphi_max); its SR and the open-loop attractor's cycle SR."""
+    out = []
+    for lT in values:
+        over = {"R": R, "l_T": float(lT)}
+        row = {"l_T": float(lT), "R": R}
+        try:
+            system, info = make_system("stabilized", over, dphi_max=dphi_max)
+        except Exception as e:   # no 1-period gait or no gain at this l_T
+            out.append(row | {"held": False, "reason": f"{type(e).__name__}: {str(e).splitlines()[0]}"})
+            continue
+        r = hold(over, perturb, n_steps, h, system=system, info=info)
+        held = (not r["fell_closed"]) and r["max_deviation_closed_window"] < tol
+        att = open_loop_attractor(over, info["state_plus"])
+        mu = info["controller"]["open_loop_multipliers"]
+        out.append(row | {"held": bool(held), "max_deviation": r["max_deviation_closed_window"],
+                          "max_abs_dphi": r["max_abs_dphi"], "SR_held": info["cycle_SR"],
+                          "open_period": att["period"], "open_cycle_SR": att["cycle_SR"],
+                          "open_fell": att["fell"], "max_abs_multiplier": max(math.hypot(*m) for m in mu),
+                          "K": info["controller"]["K"]})
+    return out
+
+
+def impulse_rejection(overrides: Mapping[str, object] | None = None, duration: float = 0.1,
+                      t0: float = 13.0, h: float = 0.01, n_steps: int = 80, settle_from: int = 50,
+                      tol: float = 1e-6, u_max: float = 200.0, iters: int = 14) -> dict:
+    """The largest torque pulse u2_ext = U over [t0, t0 + duration) (on the swing leg,
+    against the torso) after which the closed loop is back within `tol` of the gait over
+    steps settle_from..n_steps, for U > 0 and U < 0 (bisection on |U|); and the same pulse's
+    effect on the open loop (does it fall?)."""
+    from pvpdw_cosim.simulate import Simulator
+    system, info = make_system("stabilized", overrides)
+    s_star = info["controller"]["s_star"]
+    biped = system.component("biped")
+    params = {k: v for k, v in biped.parameters.items() if k not in STATES}
+    state = [biped.parameters[n] for n in STATES]
+
+    def pulse(U):
+        return lambda t: {("biped", "u2_ext"): U if t0 - 1e-9 <= t < t0 + duration - 1e-9 else 0.0}
+
+    def closed_ok(U: float, m: Master) -> bool:
+        r = m.run(h, steps=n_steps, schedule=pulse(U))
+        if r.fell or len(r.steps) < n_steps:
+            return False
+        return max(deviation(s["state_plus"], s_star) for s in r.steps[settle_from - 1:]) < tol
+
+    def open_ok(U: float, sim: Simulator) -> bool:
+        sim.start(state, params)
+        # the same pulse, through the one-FMU biped: steps of h, u2_ext held over each
+        t = 0.0
+        k = 0
+        count = 0
+        while count < n_steps:
+            sim._set({"u2_ext": pulse(U)(t)[("biped", "u2_ext")]})
+            if not sim._advance(h):
+                return False
+            k += 1
+            t = k * h
+            count = sim._step_count()
+        return True
+
+    result = {"duration": duration, "t0": t0, "h": h, "tol": tol, "settle_from": settle_from,
+              "n_steps": n_steps}
+    with Master(system, "jacobi") as m, Simulator(biped.fmu) as sim:
+        for sign, key in ((1.0, "positive"), (-1.0, "negative")):
+            checks = (("closed", lambda U: closed_ok(U, m)), ("open_no_fall", lambda U: open_ok(U, sim)))
+            for label, ok in checks:
+                lo, hi = 0.0, u_max
+                if ok(sign * hi):
+                    result[f"{label}_{key}_U"] = f">= {hi}"
+                    continue
+                for _ in range(iters):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if ok(sign * mid) else (lo, mid)
+                result[f"{label}_{key}_U"] = sign * lo
+                result[f"{label}_{key}_impulse"] = sign * lo * duration
+    return result
+
+
+def refine_edge(lo: float, hi: float, R: float = 0.3, iters: int = 6, **kw) -> tuple[float, float]:
+    """Bisect between a held l_T (lo) and one not held (hi)."""
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if lT_range([mid], R, **kw)[0]["held"]:
+            lo = mid
+        else:
+            hi = mid
+    return lo, hi
+
+
+def run_all(out_dir: str | Path, quick: bool = False) -> dict:
+    """Every measurement of docs/systems.md: JSON (systems_study.json) and three figures."""
+    import json
+
+    from pvpdw_cosim.plots.systems import communication_step_figure, hold_figure, lT_figure
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    hs = [0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001, 5e-4, 2e-4, 1e-4]
+    if quick:
+        hs = [0.01, 0.005, 0.002, 0.001]
+    res: dict = {}
+    comm = [communication_step(hs, 20).to_dict(),
+            communication_step(hs, 20, overrides={"R": 0.3, "l_T": 0.1}).to_dict()]
+    res["communication_step"] = comm
+    res["masters"] = [masters_agree("pvpdw", 0.01, 20), masters_agree("stabilized", 0.01, 20, perturb=1e-3)]
+    system, info = make_system("stabilized")
+    holds = {o: hold(ordering=o, system=system, info=info) for o in ("jacobi", "gauss-seidel")}
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        holds["libcosim"] = hold(system=system, info=info, libcosim_path=write_ssp(system, tmp))
+    att = open_loop_attractor({}, info["state_plus"])
+    res["hold"] = {o: {k: v for k, v in r.items() if not isinstance(v, list)} for o, r in holds.items()}
+    res["hold_table_I"] = {"SR_held": info["cycle_SR"], "open_loop_attractor": att,
+                           "saving": 1 - info["cycle_SR"] / att["cycle_SR"]}
+    for o, r in holds.items():
+        dev = np.array(r["deviation_open"])
+        above = np.flatnonzero(dev > 0.05)
+        res["hold"][o]["open_loop_first_step_above_0.05"] = int(above[0] + 1) if len(above) else None
+    grid = np.round(np.arange(-0.30, 0.801, 0.02 if not quick else 0.1), 4)
+    rows = lT_range(grid)
+    held = [r["l_T"] for r in rows if r["held"]]
+    res["lT_range"] = rows
+    if held:
+        top = max(held)
+        above = [r["l_T"] for r in rows if r["l_T"] > top]
+        if above:
+            res["lT_upper_edge"] = refine_edge(top, min(above), iters=3 if quick else 6)
+    res["impulse"] = impulse_rejection(iters=6 if quick else 12)
+    (out_dir / "systems_study.json").write_text(json.dumps(res, indent=1, default=float))
+    res["figures"] = [str(communication_step_figure(comm, out_dir / "systems_commstep.png")),
+                      str(hold_figure(holds["jacobi"], out_dir / "systems_hold.png")),
+                      str(lT_figure(rows, out_dir / "systems_lT.png", doubling=0.18611988))]
+    return res
