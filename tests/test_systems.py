@@ -55,7 +55,6 @@ def test_dphi_is_an_offset_of_the_slope_angle(p_default):
 def test_law_fmu_computes_biped_control(pvpdw_system):
     """The PVPDW-law FMU's generated C against biped.control, at random thetaH and parameters."""
     import fmpy
-    from fmpy import simulate_fmu  # noqa: F401  (fmpy is the importer here)
     from fmpy.fmi2 import FMU2Slave
     law = pvpdw_system.component("law")
     md = fmpy.read_model_description(str(law.fmu))
