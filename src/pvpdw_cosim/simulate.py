@@ -39,6 +39,7 @@ STEP_FIELDS = {
 }
 PLUS = ("theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
 INPUTS = tuple(load().names("input"))
+TORQUES = ("u1_ext", "u2_ext")   # u_ext; other inputs (dphi) are given by name
 # The gait-following communication step: the first is FIRST_COMM_STEP, then COMM_STEP_FRACTION
 # of the last step period (at least MIN_COMM_STEP). The benchmark's loops use the same rule.
 FIRST_COMM_STEP = 0.3
@@ -137,8 +138,11 @@ class Simulator:
                 self.fmu.setReal([self.vr[name]], [float(value)])
 
     def start(self, state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
-              tol: float | None = None, u_ext: Sequence[float] = (0.0, 0.0)) -> None:
-        """Reset the instance and initialize it at `state` (post-impact) with `params`."""
+              tol: float | None = None, u_ext: Sequence[float] = (0.0, 0.0),
+              inputs: Mapping[str, float] | None = None) -> None:
+        """Reset the instance and initialize it at `state` (post-impact) with `params`;
+        `u_ext` are the torques (u1_ext, u2_ext), `inputs` sets other inputs by name (e.g.
+        dphi), held over the run."""
         self._open()
         params = parameters.check(params)
         tol = resolve_tol(params, tol)
@@ -150,7 +154,7 @@ class Simulator:
         self._fresh = False
         self.messages.clear()
         self._set(params)
-        self._set({"tol": tol, **dict(zip(INPUTS, u_ext))})
+        self._set({"tol": tol, **dict(zip(TORQUES, u_ext)), **_other_inputs(inputs)})
         self._set(dict(zip(STATES, state)))
         self.fmu.setupExperiment(startTime=0.0)
         try:
@@ -195,7 +199,7 @@ class Simulator:
     def run(self, n_steps: int | None = None, t_end: float | None = None,
             state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
             tol: float | None = None, series_dt: float | None = None,
-            u_ext: Sequence[float] = (0.0, 0.0)) -> Run:
+            u_ext: Sequence[float] = (0.0, 0.0), inputs: Mapping[str, float] | None = None) -> Run:
         """Simulate until `n_steps` heel strikes or time `t_end` (whichever comes first).
 
         Without `series_dt` the communication step follows the gait (0.8 of the last step
@@ -205,7 +209,7 @@ class Simulator:
         """
         self._open()
         check_run_size(n_steps, t_end, series_dt)
-        self.start(state, params, tol, u_ext)
+        self.start(state, params, tol, u_ext, inputs)
         run = Run()
         t_stop = math.inf if t_end is None else t_end
         n_max = math.inf if n_steps is None else n_steps
@@ -271,9 +275,9 @@ class Simulator:
         return self.run(n_steps=n, **kw)
 
     def step_map(self, state: Sequence[float], params: Mapping[str, float] | None = None,
-                 n: int = 1, tol: float | None = 1e-12) -> np.ndarray:
+                 n: int = 1, tol: float | None = 1e-12, inputs: Mapping[str, float] | None = None) -> np.ndarray:
         """The post-impact state after `n` steps from post-impact `state` (NaNs on a fall)."""
-        r = self.run(n_steps=n, state=state, params=params, tol=tol)
+        r = self.run(n_steps=n, state=state, params=params, tol=tol, inputs=inputs)
         if r.fell or len(r.steps) < n:
             return np.full(4, np.nan)
         return np.array(r.steps[-1]["state_plus"])
@@ -304,14 +308,35 @@ def resolve_tol(params: Mapping[str, float], tol: float | None) -> float:
 
 
 def _inputs(u_ext: object) -> tuple[float, ...]:
-    n = len(INPUTS)
+    n = len(TORQUES)
     try:
         values = tuple(float(u) for u in u_ext)  # type: ignore[union-attr]
     except (TypeError, ValueError):
-        raise InputError(f"u_ext must be {n} numbers ({', '.join(INPUTS)}), got {u_ext!r}") from None
+        raise InputError(f"u_ext must be {n} numbers ({', '.join(TORQUES)}), got {u_ext!r}") from None
     if len(values) != n or not all(math.isfinite(u) for u in values):
-        raise InputError(f"u_ext must be {n} finite numbers ({', '.join(INPUTS)}), got {u_ext!r}")
+        raise InputError(f"u_ext must be {n} finite numbers ({', '.join(TORQUES)}), got {u_ext!r}")
     return values
+
+
+def _other_inputs(inputs: object) -> dict[str, float]:
+    """Inputs by name (dphi, ...), each a finite number; the torques go in u_ext."""
+    if inputs is None:
+        return {}
+    if not isinstance(inputs, Mapping):
+        raise InputError(f"inputs must be a mapping NAME -> value, not {type(inputs).__name__}")
+    out = {}
+    for name, value in inputs.items():
+        if name not in INPUTS or name in TORQUES:
+            others = [n for n in INPUTS if n not in TORQUES]
+            raise InputError(f"{name!r} is not an input given by name; those are: {', '.join(others)} "
+                             "(the torques go in u_ext)")
+        try:
+            out[name] = float(value)
+        except (TypeError, ValueError):
+            raise InputError(f"input {name} = {value!r} is not a number") from None
+        if not math.isfinite(out[name]):
+            raise InputError(f"input {name} = {value!r} is not finite")
+    return out
 
 
 def _whole(name: str, value: object) -> int:
