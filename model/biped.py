@@ -185,13 +185,29 @@ def energy(q: SX, dq: SX, P: Params) -> SX:
     return 0.5 * dq.T @ Mq @ dq + V
 
 
+def quadrature_rates(x: SX, u_ext: SX, P: Params) -> tuple[SX, SX]:
+    """The rates of the quadrature states (work, abs_work) and the integrand's kink functions.
+
+    (p1 + p2, |p1| + |p2|) is smooth except where a joint power p1 or p2 changes sign; the
+    kink functions are (p1, p2). The co-simulation solver leaves the quadratures out of its
+    error control and integrates them piecewise between the kinks (fmu_build/cosim_solver.h).
+    """
+    return _quadrature(*joint_power(x[2:4], *control(x[0:2], u_ext, P)))
+
+
+def _quadrature(p1: SX, p2: SX) -> tuple[SX, SX]:
+    return ca.vertcat(p1 + p2, ca.fabs(p1) + ca.fabs(p2)), ca.vertcat(p1, p2)
+
+
 def stance_rhs(x: SX, u_ext: SX, P: Params) -> SX:
-    """dx/dt for x = (theta1, theta2, dtheta1, dtheta2, work, abs_work)."""
+    """dx/dt for x = (theta1, theta2, dtheta1, dtheta2, work, abs_work).
+
+    The last two states are quadratures: nothing depends on them (quadrature_rates).
+    """
     q, dq = x[0:2], x[2:4]
     u1, u2 = control(q, u_ext, P)
     ddq = reduced_accel(q, dq, u1, u2, P)
-    p1, p2 = joint_power(dq, u1, u2)
-    return ca.vertcat(dq, ddq, p1 + p2, ca.fabs(p1) + ca.fabs(p2))
+    return ca.vertcat(dq, ddq, _quadrature(*joint_power(dq, u1, u2))[0])
 
 
 # ---------------------------------------------------------------------------- events
@@ -313,6 +329,7 @@ def functions(prefix: str = "") -> dict[str, ca.Function]:
     x_foot = SX.sym("x_foot")
     q = x[0:2]
     xdot = stance_rhs(x, u, P)
+    qdot, kinks = quadrature_rates(x, u, P)
     y = outputs(x, u, P, x_foot)
     imp = impact(x, P)
     a_prev, a, T, W, Wabs = (SX.sym(n) for n in ("alpha_prev", "alpha", "T", "W", "Wabs"))
@@ -324,6 +341,9 @@ def functions(prefix: str = "") -> dict[str, ca.Function]:
         "jacobian": ca.Function(prefix + "jacobian", [x, u, p, x_foot],
                                 [ca.densify(ca.jacobian(ca.vertcat(xdot, y), xu))],
                                 ["x", "u", "p", "x_foot"], ["J"]),
+        # the quadratures' integrand (the last rows of ode) and its kink functions
+        "integrand": ca.Function(prefix + "integrand", [x, u, p], [qdot], ["x", "u", "p"], ["qdot"]),
+        "kinks": ca.Function(prefix + "kinks", [x, u, p], [kinks], ["x", "u", "p"], ["k"]),
         "outputs": ca.Function(prefix + "outputs", [x, u, p, x_foot], [y], ["x", "u", "p", "x_foot"], ["y"]),
         "indicators": ca.Function(prefix + "indicators", [x, p],
                                   [ca.vertcat(heel_strike_indicator(q), fall_indicator(q, P))],

@@ -154,3 +154,27 @@ def test_reference_gait_from_model_alone(table, p_default, fns, reference):
     assert pytest.approx(REFERENCE["SR"], abs=1e-9) == SR
     M, g, phi = 20.0, 9.81, 0.01
     assert dE == pytest.approx(M * g * np.tan(phi) * dX, rel=1e-8)  # Eq. 21
+
+
+def test_work_and_abs_work_are_quadratures_with_located_kinks(table, p_default, fns):
+    """What the co-simulation solver relies on (fmu_build/cosim_solver.h): the last
+    N_QUADRATURES states are integrals nothing depends on, the integrand function gives the
+    ode's last rows, and |p1| + |p2| is smooth wherever the kink functions (p1, p2) keep
+    their signs."""
+    nq = fns["integrand"].size1_out(0)
+    n = len(table.section("state"))
+    assert nq == 2 and fns["kinks"].size1_out(0) == 2
+    x, u, p, _ = biped.symbols()
+    for name in ("ode", "integrand", "kinks", "indicators"):
+        f = fns[name]
+        args = [x, u, p] if f.n_in() == 3 else [x, p]
+        out = f(*args)
+        assert not ca.depends_on(out, x[n - nq:]), name
+    for _ in range(30):
+        xv = np.r_[RNG.uniform(-0.6, 0.6, 2), RNG.uniform(-2, 2, 2), RNG.normal(size=2)]
+        uv = RNG.normal(size=2)
+        xdot = np.array(fns["ode"](xv, uv, p_default)).ravel()
+        q = np.array(fns["integrand"](xv, uv, p_default)).ravel()
+        k = np.array(fns["kinks"](xv, uv, p_default)).ravel()
+        assert np.array_equal(xdot[n - nq:], q)
+        assert q == pytest.approx([k.sum(), np.abs(k).sum()], rel=1e-14, abs=1e-14)
