@@ -348,11 +348,25 @@ static int accept_cb(void *ctx, int which, const double *x) {
     return which != 0 || is_heel_strike((Model *)ctx, x); /* step over the scuffing crossing */
 }
 
-/* |input power| has a kink where theta_H' changes sign (swing-leg retraction) */
-static double kink_cb(void *ctx, const double *x) { (void)ctx; return x[2] - x[3]; }
+/* work and abs_work are quadratures; |p1| + |p2| has kinks where a joint power changes sign */
+static void integrand_cb(void *ctx, const double *x, double *q) {
+    Model *m = (Model *)ctx;
+    const double *p = params(m), *u = inputs(m);
+    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p;
+    m->res[0] = q;
+    pvpdw_integrand(m->arg, m->res, m->iw, m->w, 0);
+}
+
+static void kinks_cb(void *ctx, const double *x, double *k) {
+    Model *m = (Model *)ctx;
+    const double *p = params(m), *u = inputs(m);
+    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p;
+    m->res[0] = k;
+    pvpdw_kinks(m->arg, m->res, m->iw, m->w, 0);
+}
 
 static OdeProblem problem(Model *m) {
-    OdeProblem pb = {m, rhs_cb, guards_cb, accept_cb, kink_cb};
+    OdeProblem pb = {m, rhs_cb, guards_cb, accept_cb, integrand_cb, kinks_cb};
     return pb;
 }
 
@@ -411,7 +425,7 @@ static fmi2Status cs_advance(Model *m, double target) {
         if (solver_step(ig, &pb, m->r[VR_tol], reason, sizeof reason) < 0)
             return step_failure(m, ig->t, ig->x, reason);
     }
-    if (ig->have_seg) solver_dense(ig, target, x);
+    if (ig->have_seg) solver_dense(ig, &pb, target, x);
     else memcpy(x, ig->x, sizeof x);
     set_x(m, x);
     m->time = target;
