@@ -1,6 +1,7 @@
 /*
- * The co-simulation solver: Dormand-Prince 5(4) with dense output, event location and
- * quadratures.
+ * The co-simulation solver: explicit Runge-Kutta pairs with dense output, event location and
+ * quadratures. Two methods: DOP853 (Hairer's 8(5,3) pair with its 7th-order dense output)
+ * and Dormand-Prince 5(4) (DOPRI5, 4th-order dense output).
  *
  * It knows nothing of the biped or of FMI. The FMI layer describes the problem per call
  * (right-hand side, guards, which guard crossings are events, the quadratures' integrand and
@@ -30,6 +31,7 @@
 #define SOLVER_NE (SOLVER_NX - SOLVER_NQ) /* states under error control */
 #define SOLVER_NS 4                      /* guard and kink samples per segment (sub-intervals) */
 #define SOLVER_MAXCUT (SOLVER_NK * SOLVER_NS) /* kinks located per segment, at most */
+#define SOLVER_NR 8                      /* dense-output coefficient vectors (DOP853: 8, DOPRI5: 5) */
 
 /* C99 has no zero-length arrays */
 #define SOLVER_DIM(n) ((n) > 0 ? (n) : 1)
@@ -38,6 +40,9 @@
 #ifndef SOLVER_API
 #define SOLVER_API
 #endif
+
+/* Integrator.method: the order of the method */
+enum { SOLVER_DOPRI5 = 5, SOLVER_DOP853 = 8 };
 
 typedef struct {
     void *ctx;
@@ -57,13 +62,15 @@ typedef struct {
 /* The solver runs ahead of the communication points on its own step sequence; the caller
  * reads states off the dense output of the last accepted segment. */
 typedef struct {
+    int method;                           /* SOLVER_DOP853 or SOLVER_DOPRI5 (the caller sets it) */
     double t, x[SOLVER_NX], f[SOLVER_NX]; /* integrator point and f(x) there (FSAL) */
     double h;                             /* next step size to try */
     int valid;                            /* 0: the caller must restart it */
     int have_gk;                          /* guards and kink functions at (t, x) are known: */
     double g_at[SOLVER_DIM(SOLVER_NG)], k_at[SOLVER_DIM(SOLVER_NK)];
     int have_seg;                         /* last accepted segment, dense coefficients r */
-    double t0, hs, t1, r[5][SOLVER_NX]; /* polynomial on [t0, t0 + hs], valid up to t1 */
+    int seg_method;                       /* the method that made it */
+    double t0, hs, t1, r[SOLVER_NR][SOLVER_NX]; /* polynomial on [t0, t0 + hs], valid up to t1 */
     int n_cut;                            /* kinks inside the segment (0: quadratures from r) */
     double t_cut[SOLVER_DIM(SOLVER_MAXCUT)];                      /* their times, increasing */
     double q_cut[SOLVER_DIM(SOLVER_MAXCUT)][SOLVER_DIM(SOLVER_NQ)]; /* quadratures there */
@@ -73,11 +80,13 @@ typedef struct {
     long n_quad;                          /* integrand and kink-function evaluations */
 } Integrator;
 
-/* Start (or restart after an event) at (t, x); keeps the step size and the counters. */
+/* Start (or restart after an event) at (t, x); keeps the method, the step size and the
+ * counters. */
 SOLVER_API void solver_start(Integrator *ig, const OdeProblem *pb, double t, const double *x);
 
 /* One accepted step with the earliest event inside it located (ig->pending, ig->t_ev).
- * Returns 0, or -1 with `reason` filled when the step size underflows. */
+ * Returns 0, or -1 with `reason` filled when the step size underflows or the method is
+ * unknown. */
 SOLVER_API int solver_step(Integrator *ig, const OdeProblem *pb, double tol, char *reason, size_t n);
 
 /* The state at t (t0 <= t <= t1) on the last accepted segment. */

@@ -6,7 +6,8 @@
  * generated header model_vars.h (written from model/variables.toml). This file holds only
  * the FMI plumbing: the instance and its state machine, setters and getters with checks,
  * the heel-strike event logic, co-simulation on top of the solver in cosim_solver.c
- * (Dormand-Prince 5(4) with dense output and event location) and FMU state handling.
+ * (DOP853 or Dormand-Prince 5(4) with dense output, event location and quadratures) and FMU
+ * state handling.
  */
 #include <float.h>
 #include <math.h>
@@ -374,6 +375,7 @@ static void ig_restart(Model *m) {
     double x[NX];
     OdeProblem pb = problem(m);
     get_x(m, x);
+    m->ig.method = m->bv[BV(VR_dop853)] ? SOLVER_DOP853 : SOLVER_DOPRI5;
     solver_start(&m->ig, &pb, m->time, x);
 }
 

@@ -44,6 +44,7 @@ class Params:
     pvpdw_on: SX
     y_hip_min: SX
     tol: SX
+    dop853: SX
 
     @property
     def l(self) -> SX:

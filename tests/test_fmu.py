@@ -319,9 +319,16 @@ def test_solver_counters_are_published(sim):
         sim.run_steps(3, tol=tol)
         n_rhs, n_ok, n_rej = sim.fmu.getInteger([sim.vr[n] for n in
                                                  ("rhs_evaluations", "solver_steps", "rejected_steps")])
-        assert n_rhs == 6 * (n_ok + n_rej) + 1 + 3    # 6 stages a try, FSAL, one restart per impact
+        # DOP853: 11 stages a try, f at the new point and 3 dense-output stages when accepted;
+        # one evaluation at the start and one restart per impact
+        assert n_rhs == 15 * n_ok + 11 * n_rej + 1 + 3
         counts.append(n_rhs)
-    assert counts[1] > 2 * counts[0]
+    assert counts[1] > 1.5 * counts[0]
+    sim.run_steps(3, tol=1e-10, params={"dop853": False})
+    n_rhs, n_ok, n_rej = sim.fmu.getInteger([sim.vr[n] for n in
+                                             ("rhs_evaluations", "solver_steps", "rejected_steps")])
+    assert n_rhs == 6 * (n_ok + n_rej) + 1 + 3    # Dormand-Prince 5(4): 6 stages a try, FSAL
+    assert n_rhs > counts[1]
 
 
 def test_late_swing_scuffing_crossing_is_not_a_heel_strike(fmu_path, sim, p_default):

@@ -52,7 +52,7 @@ int main(int argc, char **argv) {
     char reason[200];
     int n_events = 0;
     memset(&ig, 0, sizeof ig);
-    (void)method;
+    ig.method = method;
     solver_start(&ig, &pb, t0, x0);
     while (ig.t < T - 1e-12) {
         if (fixed) ig.h = (T - t0) / arg;
@@ -104,10 +104,11 @@ def orders(exe, method, key, ns, **kw):
     return [math.log2(a / b) for a, b in zip(e, e[1:])], e
 
 
-@pytest.mark.parametrize("method,order,ns", [(5, 5, (40, 80, 160))])
+@pytest.mark.parametrize("method,order,ns", [(8, 8, (10, 20, 40)), (5, 5, (40, 80, 160))])
 def test_fixed_steps_converge_at_the_order_of_the_method(driver, method, order, ns):
     """Halving the step divides the error at t = 10.3 by 2^order (state and quadrature), and
-    the dense output between the steps converges at least at its own order (4)."""
+    the dense output between the steps converges at least at its own order (DOP853: 7,
+    DOPRI5: 4)."""
     p_x, e_x = orders(driver, method, "e_x", ns)
     p_q, _ = orders(driver, method, "e_q", ns)
     p_d, _ = orders(driver, method, "e_dense", ns)
@@ -121,14 +122,14 @@ def test_without_the_kink_function_the_quadrature_loses_its_order(driver):
     """The same runs with the kink function left out: the Runge-Kutta weights across each
     kink of |x| make an O(h^2) error (its constant depends on where the kink falls in the
     step), which the piecewise quadrature above removes."""
-    for n in (80, 160, 320):
-        without = run(driver, 5, "fixed", n, kinks=False)["e_q"]
-        with_kinks = run(driver, 5, "fixed", n)["e_q"]
+    for n in (20, 40, 80):
+        without = run(driver, 8, "fixed", n, kinks=False)["e_q"]
+        with_kinks = run(driver, 8, "fixed", n)["e_q"]
         assert without > 1e-3 / n ** 2, (n, without)
-        assert with_kinks < 1e-2 * without, (n, with_kinks, without)
+        assert with_kinks < 1e-5 * without, (n, with_kinks, without)
 
 
-@pytest.mark.parametrize("method", [5])
+@pytest.mark.parametrize("method", [8, 5])
 def test_adaptive_run_keeps_quadratures_out_of_the_error_control(driver, method):
     """tol 1e-10: Q = int |x| to 3e-9 through 4 kinks, and the step sequence is exactly that
     of the smooth integrand Q' = x, since the quadrature takes no part in choosing steps."""
@@ -139,13 +140,21 @@ def test_adaptive_run_keeps_quadratures_out_of_the_error_control(driver, method)
     assert kinked["rhs"] == smooth["rhs"]
 
 
-@pytest.mark.parametrize("method", [5])
+@pytest.mark.parametrize("method", [8, 5])
 def test_adaptive_run_locates_events_to_the_accuracy_of_the_solution(driver, method):
     """x = 1/2 rising (twice in [0.3, 10.3], each followed by a restart) at tol 1e-13: the
     event times are exact to 1e-12 s (the root on the dense output is found to 1e-13 s)."""
     r = run(driver, method, "adaptive", 1e-13)
     assert r["events"] == 2
     assert r["e_event"] < 1e-12 and r["e_x"] < 1e-12
+
+
+def test_dop853_needs_fewer_evaluations_than_dopri5_at_tight_tolerance(driver):
+    """On the oscillator at tol 1e-10 DOP853 reaches at least DOPRI5's accuracy with fewer
+    right-hand-side evaluations."""
+    a, b = run(driver, 8, "adaptive", 1e-10), run(driver, 5, "adaptive", 1e-10)
+    assert a["e_x"] <= 2 * b["e_x"]
+    assert a["rhs"] < 0.6 * b["rhs"]
 
 
 # ---------------------------------------------------------------------------- FMU: abs_work
@@ -198,13 +207,14 @@ def _reference_step(state, params: dict, u: tuple[float, float]):
     ({"l_T": 0.25, "R": 0.35}, (0.0, 0.0), 2),
     ({}, (-1.945, 0.3), 5),                   # u1 changes sign too; p2 = u2 (theta2' - theta3')
 ])
-def test_abs_work_agrees_with_an_independent_quadrature(sim, params, u, n_kinks):
+@pytest.mark.parametrize("dop853", [True, False])
+def test_abs_work_agrees_with_an_independent_quadrature(sim, params, u, n_kinks, dop853):
     """The FMU's abs_work and work of one step from the table's start state, at tol 1e-12,
     against the scipy step integrated piecewise between the kinks: 1e-10 relative."""
     from pvpdw_cosim.params import default_state
     T, Q, kinks = _reference_step(default_state(), params, u)
     assert kinks == n_kinks                   # the case each row is about
-    run = sim.run_steps(1, tol=1e-12, params=params, u_ext=u)
+    run = sim.run_steps(1, tol=1e-12, params={**params, "dop853": dop853}, u_ext=u)
     s = run.steps[0]
     assert s["T"] == pytest.approx(T, abs=1e-11)
     assert s["abs_work"] == pytest.approx(Q[1], rel=1e-10)
