@@ -397,6 +397,7 @@ static void update_counters(Model *m) {
     m->iv[IV(VR_rhs_evaluations)] = clamp_count(m->ig.n_rhs);
     m->iv[IV(VR_solver_steps)] = clamp_count(m->ig.n_steps);
     m->iv[IV(VR_rejected_steps)] = clamp_count(m->ig.n_rejected);
+    m->iv[IV(VR_quadrature_evaluations)] = clamp_count(m->ig.n_quad);
 }
 
 /* Advance the co-simulation to `target`; the visible state is read off the dense output. */

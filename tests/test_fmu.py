@@ -322,6 +322,10 @@ def test_solver_counters_are_published(sim):
         # DOP853: 11 stages a try, f at the new point and 3 dense-output stages when accepted;
         # one evaluation at the start and one restart per impact
         assert n_rhs == 15 * n_ok + 11 * n_rej + 1 + 3
+        # kink functions sampled at 4 points of each accepted step (5 of a restart's first),
+        # plus the kink search and 8-point Gauss on both sides of each kink (>= 1 a step)
+        n_quad = sim.fmu.getInteger([sim.vr["quadrature_evaluations"]])[0]
+        assert n_quad >= 4 * n_ok + 4 + 3 * 16
         counts.append(n_rhs)
     assert counts[1] > 1.5 * counts[0]
     sim.run_steps(3, tol=1e-10, params={"dop853": False})
