@@ -125,9 +125,9 @@ static const double GL_X[4] = {0.09171732124782489, 0.2627662049581645, 0.398333
 static const double GL_W[4] = {0.18134189168918083, 0.15685332293894344, 0.11119051722668721, 0.05061426814518853};
 
 /* ------------------------------------------------------------------ dense output */
-/* The polynomial of the last segment, all states (the quadratures' rows are the Runge-Kutta
- * method's, exact enough only on a segment without kinks). Both methods' polynomials have
- * the form r0 + s (r1 + s1 (r2 + s (r3 + s1 (r4 + ...)))), s1 = 1 - s. */
+/* The polynomial of the last segment (after ensure_dense), all states (the quadratures' rows
+ * are the Runge-Kutta method's, exact enough only on a segment without kinks). Both methods'
+ * polynomials have the form r0 + s (r1 + s1 (r2 + s (r3 + s1 (r4 + ...)))), s1 = 1 - s. */
 static void dense_poly(const Integrator *ig, double t, double *x) {
     const double s = (t - ig->t0) / ig->hs, s1 = 1.0 - s;
     int i;
@@ -165,7 +165,55 @@ static void quad_at(const Integrator *ig, const OdeProblem *pb, double t, double
 }
 #endif
 
-SOLVER_API void solver_dense(const Integrator *ig, const OdeProblem *pb, double t, double *x) {
+/* x + h sum_j a_j k[j] over the first n components */
+static void stage_point(const double *x, double h, const Row *row, double k[][NX], int n, double *out) {
+    double acc[NX] = {0};
+    for (int t = 0; t < row->n; t++) {
+        const double a = row->a[t], *kj = k[row->j[t]];
+        for (int i = 0; i < n; i++) acc[i] += a * kj[i];
+    }
+    for (int i = 0; i < n; i++) out[i] = x[i] + h * acc[i];
+}
+
+/* DOP853's dense output from the stored stages: 3 more stages, the 4 highest coefficients. */
+static void ensure_dense(Integrator *ig, const OdeProblem *pb) {
+    double k[16][NX], xs[NX];
+    const double h = ig->hs, *x = ig->r[0];
+    int i, s;
+    if (ig->dense_ready) return;
+    memcpy(k, ig->k_seg, sizeof ig->k_seg);
+    memcpy(xs, x, sizeof xs); /* the quadratures of the stage states are never read */
+    for (s = 13; s <= 15; s++) {
+        stage_point(x, h, &DOP_A[s], k, NE, xs);
+        pb->rhs(pb->ctx, xs, k[s]);
+    }
+    ig->n_rhs += 3;
+    for (i = 0; i < NX; i++)
+        for (int c = 0; c < 4; c++) {
+            double acc = 0;
+            for (s = 0; s < 12; s++) acc += DOP_D[c][s] * k[DOP_DJ[s]][i];
+            ig->r[4 + c][i] = h * acc;
+        }
+    ig->dense_ready = 1;
+}
+
+/* DOP853 before its dense output is made: the cubic Hermite interpolant of the segment's
+ * ends, for the states that are not quadratures. Only used to see whether a guard or a kink
+ * function changes sign inside the segment (the ends themselves are exact). Its error is
+ * h^4 max|x^(4)| / 384; a sign change it misses is one that stays within that distance of
+ * zero at the samples, a near-tangency of the kind 4 samples miss anyway. */
+static void hermite(const Integrator *ig, double t, double *x) {
+    const double s = (t - ig->t0) / ig->hs, h = ig->hs;
+    const double h00 = (1 + 2 * s) * (1 - s) * (1 - s), h10 = s * (1 - s) * (1 - s), h01 = s * s * (3 - 2 * s),
+                 h11 = s * s * (s - 1);
+    for (int i = 0; i < NX; i++)
+        x[i] = i < NE ? h00 * ig->r[0][i] + h01 * (ig->r[0][i] + ig->r[1][i]) +
+                        h * (h10 * ig->k_seg[0][i] + h11 * ig->k_seg[12][i])
+                      : ig->r[0][i];
+}
+
+SOLVER_API void solver_dense(Integrator *ig, const OdeProblem *pb, double t, double *x) {
+    ensure_dense(ig, pb);
     dense_poly(ig, t, x);
 #if NQ > 0
     if (ig->n_cut) quad_at(ig, pb, t, x + NE, NULL);
@@ -221,9 +269,26 @@ static double locate(Integrator *ig, const OdeProblem *pb, int kind, int which, 
  * integrated piecewise; then the earliest event is located. A crossing that `accept` turns
  * down is stepped over: its guard stays >= 0 until it turns negative again, so the next
  * upward crossing is the next candidate. */
+static void sample(Integrator *ig, const OdeProblem *pb, const double *x, double *g, double *kv) {
+    pb->guards(pb->ctx, x, g);
+    if (NK > 0 && pb->kinks) { pb->kinks(pb->ctx, x, kv); ig->n_quad++; }
+}
+
+/* Is there anything to locate between the samples: an upward guard crossing, a kink? */
+static int crossings(double g[][SOLVER_DIM(NG)], double kv[][SOLVER_DIM(NK)]) {
+    for (int k = 1; k <= NS; k++) {
+        for (int i = 0; i < NG; i++)
+            if (g[k - 1][i] < 0 && g[k][i] >= 0) return 1;
+        for (int i = 0; i < NK; i++)
+            if ((kv[k - 1][i] < 0) != (kv[k][i] < 0)) return 1;
+    }
+    return 0;
+}
+
 static void finish_segment(Integrator *ig, const OdeProblem *pb, const double *x0) {
     double ts[NS + 1], g[NS + 1][SOLVER_DIM(NG)], kv[NS + 1][SOLVER_DIM(NK)] = {{0}}, x[NX], t_best = INFINITY;
     int best = -1, i, k;
+    const int coarse = !ig->dense_ready; /* DOP853: sample the Hermite interpolant first */
     for (k = 0; k <= NS; k++) {
         ts[k] = k == NS ? ig->t1 : ig->t0 + ig->hs * k / NS;
         if (k == 0 && ig->have_gk) {
@@ -233,13 +298,21 @@ static void finish_segment(Integrator *ig, const OdeProblem *pb, const double *x
         }
         if (k == 0) memcpy(x, x0, sizeof x);
         else if (k == NS) memcpy(x, ig->x, sizeof x);
+        else if (coarse) hermite(ig, ts[k], x);
         else dense_poly(ig, ts[k], x);
-        pb->guards(pb->ctx, x, g[k]);
-        if (NK > 0 && pb->kinks) { pb->kinks(pb->ctx, x, kv[k]); ig->n_quad++; }
+        sample(ig, pb, x, g[k], kv[k]);
     }
     memcpy(ig->g_at, g[NS], sizeof ig->g_at);
     memcpy(ig->k_at, kv[NS], sizeof ig->k_at);
     ig->have_gk = 1;
+    if (coarse) {
+        if (!crossings(g, kv)) return; /* nothing inside: no dense output needed */
+        ensure_dense(ig, pb);
+        for (k = 1; k < NS; k++) { /* the samples again, on the dense output */
+            dense_poly(ig, ts[k], x);
+            sample(ig, pb, x, g[k], kv[k]);
+        }
+    }
 #if NQ > 0 && NK > 0
     if (pb->kinks) {
         int n = 0;
@@ -335,16 +408,6 @@ static void dopri5_dense(Integrator *ig, double h, double k[][NX], const double 
     }
 }
 
-/* x + h sum_j a_j k[j] over the first n components */
-static void stage_point(const double *x, double h, const Row *row, double k[][NX], int n, double *out) {
-    double acc[NX] = {0};
-    for (int t = 0; t < row->n; t++) {
-        const double a = row->a[t], *kj = k[row->j[t]];
-        for (int i = 0; i < n; i++) acc[i] += a * kj[i];
-    }
-    for (int i = 0; i < n; i++) out[i] = x[i] + h * acc[i];
-}
-
 /* k[0] = f(x) on entry; stages 1..11, x1 = the 8th-order solution (stage 12's point). */
 static double dop853_try(Integrator *ig, const OdeProblem *pb, double h, double tol, double k[][NX],
                          double *x1) {
@@ -373,34 +436,25 @@ static double dop853_try(Integrator *ig, const OdeProblem *pb, double h, double 
     return fabs(h) * err5 / sqrt(den * NE);
 }
 
-/* On acceptance: f(x1) (stage 12, the next step's first), 3 more stages, the coefficients. */
-static void dop853_dense(Integrator *ig, const OdeProblem *pb, double h, double k[][NX], const double *x1) {
+/* On acceptance: f(x1) (stage 12, the next step's first), the low coefficients and the
+ * stages for the rest of the dense output (ensure_dense). */
+static void dop853_keep(Integrator *ig, const OdeProblem *pb, double h, double k[][NX], const double *x1) {
     const double *x = ig->x;
-    double xs[NX];
-    int i, s;
     pb->rhs(pb->ctx, x1, k[12]);
-    memcpy(xs, x, sizeof xs);
-    for (s = 13; s <= 15; s++) {
-        stage_point(x, h, &DOP_A[s], k, NE, xs);
-        pb->rhs(pb->ctx, xs, k[s]);
-    }
-    ig->n_rhs += 4;
-    for (i = 0; i < NX; i++) {
+    ig->n_rhs++;
+    memcpy(ig->k_seg, k, sizeof ig->k_seg);
+    for (int i = 0; i < NX; i++) {
         double d = x1[i] - x[i];
         ig->r[0][i] = x[i];
         ig->r[1][i] = d;
         ig->r[2][i] = h * k[0][i] - d;
         ig->r[3][i] = 2 * d - h * (k[12][i] + k[0][i]);
-        for (int c = 0; c < 4; c++) {
-            double acc = 0;
-            for (s = 0; s < 12; s++) acc += DOP_D[c][s] * k[DOP_DJ[s]][i];
-            ig->r[4 + c][i] = h * acc;
-        }
     }
+    ig->dense_ready = 0;
 }
 
 SOLVER_API int solver_step(Integrator *ig, const OdeProblem *pb, double tol, char *reason, size_t n) {
-    double k[16][NX], x1[NX], x0[NX];
+    double k[13][NX], x1[NX], x0[NX];
     const int dop853 = ig->method == SOLVER_DOP853;
     int rejected = 0;
     if (!dop853 && ig->method != SOLVER_DOPRI5) {
@@ -420,11 +474,12 @@ SOLVER_API int solver_step(Integrator *ig, const OdeProblem *pb, double tol, cha
         if (err <= 1.0) {
             double fac;
             if (dop853) {
-                dop853_dense(ig, pb, h, k, x1);
+                dop853_keep(ig, pb, h, k, x1);
                 memcpy(ig->f, k[12], sizeof ig->f);
                 fac = fmin(6.0, fmax(1.0 / 3, 0.9 * pow(fmax(err, 1e-12), -1.0 / 8)));
             } else {
                 dopri5_dense(ig, h, k, x1);
+                ig->dense_ready = 1;
                 memcpy(ig->f, k[6], sizeof ig->f);
                 fac = fmin(5.0, fmax(0.2, 0.9 * pow(fmax(err, 1e-10), -0.2)));
             }

@@ -71,6 +71,8 @@ typedef struct {
     int have_seg;                         /* last accepted segment, dense coefficients r */
     int seg_method;                       /* the method that made it */
     double t0, hs, t1, r[SOLVER_NR][SOLVER_NX]; /* polynomial on [t0, t0 + hs], valid up to t1 */
+    int dense_ready;                      /* r complete (DOP853: made on demand, see below) */
+    double k_seg[13][SOLVER_NX];          /* DOP853: the segment's stages, for its dense output */
     int n_cut;                            /* kinks inside the segment (0: quadratures from r) */
     double t_cut[SOLVER_DIM(SOLVER_MAXCUT)];                      /* their times, increasing */
     double q_cut[SOLVER_DIM(SOLVER_MAXCUT)][SOLVER_DIM(SOLVER_NQ)]; /* quadratures there */
@@ -89,7 +91,10 @@ SOLVER_API void solver_start(Integrator *ig, const OdeProblem *pb, double t, con
  * unknown. */
 SOLVER_API int solver_step(Integrator *ig, const OdeProblem *pb, double tol, char *reason, size_t n);
 
-/* The state at t (t0 <= t <= t1) on the last accepted segment. */
-SOLVER_API void solver_dense(const Integrator *ig, const OdeProblem *pb, double t, double *x);
+/* The state at t (t0 <= t <= t1) on the last accepted segment. DOP853's dense output costs 3
+ * more right-hand-side evaluations; they are made when a segment first needs it (a guard
+ * crossing, a kink, a communication point inside it), so the counters, never the results,
+ * depend on the communication points. */
+SOLVER_API void solver_dense(Integrator *ig, const OdeProblem *pb, double t, double *x);
 
 #endif

@@ -319,9 +319,11 @@ def test_solver_counters_are_published(sim):
         sim.run_steps(3, tol=tol)
         n_rhs, n_ok, n_rej = sim.fmu.getInteger([sim.vr[n] for n in
                                                  ("rhs_evaluations", "solver_steps", "rejected_steps")])
-        # DOP853: 11 stages a try, f at the new point and 3 dense-output stages when accepted;
-        # one evaluation at the start and one restart per impact
-        assert n_rhs == 15 * n_ok + 11 * n_rej + 1 + 3
+        # DOP853: 11 stages a try, f at the new point when accepted, one evaluation at the
+        # start and one restart per impact; and 3 stages for the dense output of each segment
+        # that needs it (at least the one with the heel strike, at most all)
+        dense, rest = divmod(n_rhs - (12 * n_ok + 11 * n_rej + 1 + 3), 3)
+        assert rest == 0 and 3 <= dense <= n_ok, (n_rhs, n_ok, n_rej)
         # kink functions sampled at 4 points of each accepted step (5 of a restart's first),
         # plus the kink search and 8-point Gauss on both sides of each kink (>= 1 a step)
         n_quad = sim.fmu.getInteger([sim.vr["quadrature_evaluations"]])[0]

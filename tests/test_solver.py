@@ -42,8 +42,8 @@ static void guards(void *c, const double *x, double *g) { g[0] = ((Ctx *)c)->eve
 static double F(double t) { double k = floor(t / M_PI); return 2 * k + 1 - cos(t - k * M_PI); }
 
 int main(int argc, char **argv) {
-    /* method fixed|adaptive N|tol with_kinks smooth */
-    const int method = atoi(argv[1]), fixed = strcmp(argv[2], "fixed") == 0;
+    /* method fixed|adaptive N|tol with_kinks smooth reads (dense output mid-step: 0 or 1) */
+    const int method = atoi(argv[1]), fixed = strcmp(argv[2], "fixed") == 0, reads = atoi(argv[6]);
     const double arg = atof(argv[3]), t0 = 0.3, T = 10.3;
     Ctx ctx = {atoi(argv[5]), !fixed};
     OdeProblem pb = {&ctx, rhs, guards, NULL, integrand, atoi(argv[4]) ? kinks : NULL};
@@ -57,8 +57,10 @@ int main(int argc, char **argv) {
     while (ig.t < T - 1e-12) {
         if (fixed) ig.h = (T - t0) / arg;
         if (solver_step(&ig, &pb, fixed ? 1e3 : arg, reason, sizeof reason)) { printf("error %s\n", reason); return 1; }
-        solver_dense(&ig, &pb, ig.t0 + 0.5 * ig.hs, x);
-        e_dense = fmax(e_dense, fabs(x[0] - sin(ig.t0 + 0.5 * ig.hs)));
+        if (reads) {
+            solver_dense(&ig, &pb, ig.t0 + 0.5 * ig.hs, x);
+            e_dense = fmax(e_dense, fabs(x[0] - sin(ig.t0 + 0.5 * ig.hs)));
+        }
         if (ig.pending) {   /* x = 1/2 rising: t = pi/6 + 2 k pi */
             double k = round((ig.t_ev - M_PI / 6) / (2 * M_PI));
             e_event = fmax(e_event, fabs(ig.t_ev - (M_PI / 6 + 2 * k * M_PI)));
@@ -68,6 +70,8 @@ int main(int argc, char **argv) {
         }
     }
     printf("t %.17g\n", ig.t);
+    printf("x %.17g\n", ig.x[0]);
+    printf("q %.17g\n", ig.x[2]);
     printf("e_x %.17g\n", fabs(ig.x[0] - sin(ig.t)));
     printf("e_q %.17g\n", fabs(ig.x[2] - (ctx.smooth ? cos(t0) - cos(ig.t) : F(ig.t) - F(t0))));
     printf("e_dense %.17g\n", e_dense);
@@ -93,8 +97,10 @@ def driver(tmp_path_factory) -> Path:
     return exe
 
 
-def run(exe: Path, method: int, mode: str, arg: float, kinks: bool = True, smooth: bool = False) -> dict:
-    out = subprocess.run([str(exe), str(method), mode, repr(arg), str(int(kinks)), str(int(smooth))],
+def run(exe: Path, method: int, mode: str, arg: float, kinks: bool = True, smooth: bool = False,
+        reads: bool = True) -> dict:
+    out = subprocess.run([str(exe), str(method), mode, repr(arg), str(int(kinks)), str(int(smooth)),
+                          str(int(reads))],
                          capture_output=True, text=True, check=True).stdout
     return {k: float(v) for k, v in (line.split() for line in out.splitlines())}
 
@@ -131,13 +137,29 @@ def test_without_the_kink_function_the_quadrature_loses_its_order(driver):
 
 @pytest.mark.parametrize("method", [8, 5])
 def test_adaptive_run_keeps_quadratures_out_of_the_error_control(driver, method):
-    """tol 1e-10: Q = int |x| to 3e-9 through 4 kinks, and the step sequence is exactly that
+    """tol 1e-10: Q = int |x| to 3e-9 through 3 kinks, and the step sequence is exactly that
     of the smooth integrand Q' = x, since the quadrature takes no part in choosing steps."""
     kinked = run(driver, method, "adaptive", 1e-10)
     smooth = run(driver, method, "adaptive", 1e-10, smooth=True)
     assert kinked["e_x"] < 1e-9 and kinked["e_q"] < 3e-9 and smooth["e_q"] < 3e-9
     assert kinked["steps"] == smooth["steps"] and kinked["rejected"] == smooth["rejected"]
     assert kinked["rhs"] == smooth["rhs"]
+
+
+@pytest.mark.parametrize("method", [8, 5])
+def test_reading_the_dense_output_changes_the_counters_only(driver, method):
+    """DOP853 makes its dense output (3 evaluations) only for a segment that needs it; a read
+    in the middle of every step makes it everywhere, with results identical to the bit.
+    DOPRI5's dense output is free."""
+    read = run(driver, method, "adaptive", 1e-10)
+    unread = run(driver, method, "adaptive", 1e-10, reads=False)
+    for key in ("t", "x", "q", "events", "steps", "rejected"):
+        assert read[key] == unread[key], key
+    extra = read["rhs"] - unread["rhs"]
+    if method == 8:   # the segments with the 3 kinks made it anyway
+        assert extra % 3 == 0 and 0 < extra <= 3 * (read["steps"] - 3), (extra, read["steps"])
+    else:
+        assert extra == 0
 
 
 @pytest.mark.parametrize("method", [8, 5])
