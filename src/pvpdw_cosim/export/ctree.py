@@ -45,7 +45,7 @@ GUID {guid}
   model_vars.h         value references, start values, ranges (from the variable table)
   model_sizes.h        the counts and work sizes alone (all the solver needs)
   fmi2_biped.c         the FMI 2.0 layer (model exchange and co-simulation)
-  cosim_solver.c/.h    the co-simulation solver (Dormand-Prince 5(4), dense output, events)
+  cosim_solver.c/.h    the co-simulation solver (DOP853 or Dormand-Prince 5(4), dense output, events)
   pvpdw_biped_all.c    all of the above as one translation unit (what a source-FMU importer compiles)
   fmi2*.h              the FMI 2.0 headers
   example_cosim.c      drives the model through the FMI co-simulation calls
