@@ -9,6 +9,7 @@
  * the roots of guards and kink functions on the dense output, Gauss-Legendre quadrature
  * between kinks.
  */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -248,12 +249,15 @@ static double fn_value(Integrator *ig, const OdeProblem *pb, int kind, int which
 
 /* A sign change of function `which` in [a, b] ((fa < 0) != (fb < 0)): Illinois method on
  * the dense output. Returns the end of the last bracket on b's side, within 1e-13 s of the
- * root (for a guard, fb >= 0: a time where the guard is reached). */
+ * root, or within 4 units of the last place of t where those are larger (t > 112 s), since
+ * a bracket cannot shrink below the spacing of the doubles (for a guard, fb >= 0: a time
+ * where the guard is reached). */
 static double locate(Integrator *ig, const OdeProblem *pb, int kind, int which, double a, double b,
                      double fa, double fb) {
     const int neg_b = fb < 0;
+    const double width = fmax(1e-13, 4 * DBL_EPSILON * fmax(fabs(a), fabs(b)));
     int side = 0;
-    for (int it = 0; it < 200 && b - a > 1e-13; it++) {
+    for (int it = 0; it < 200 && b - a > width; it++) {
         double c = (a * fb - b * fa) / (fb - fa), fc;
         if (!(c > a && c < b)) c = 0.5 * (a + b);
         fc = fn_value(ig, pb, kind, which, c);

@@ -42,13 +42,14 @@ static void guards(void *c, const double *x, double *g) { g[0] = ((Ctx *)c)->eve
 static double F(double t) { double k = floor(t / M_PI); return 2 * k + 1 - cos(t - k * M_PI); }
 
 int main(int argc, char **argv) {
-    /* method fixed|adaptive N|tol with_kinks smooth reads (dense output mid-step: 0 or 1) */
+    /* method fixed|adaptive N|tol with_kinks smooth reads (dense output mid-step: 0 or 1)
+     * offset (the problem shifted in time by it) */
     const int method = atoi(argv[1]), fixed = strcmp(argv[2], "fixed") == 0, reads = atoi(argv[6]);
-    const double arg = atof(argv[3]), t0 = 0.3, T = 10.3;
+    const double arg = atof(argv[3]), off = atof(argv[7]), t0 = 0.3 + off, T = 10.3 + off;
     Ctx ctx = {atoi(argv[5]), !fixed};
     OdeProblem pb = {&ctx, rhs, guards, NULL, integrand, atoi(argv[4]) ? kinks : NULL};
     static Integrator ig;
-    double x0[3] = {sin(t0), cos(t0), 0}, x[3], e_dense = 0, e_event = 0;
+    double x0[3] = {sin(0.3), cos(0.3), 0}, x[3], e_dense = 0, e_event = 0;
     char reason[200];
     int n_events = 0;
     memset(&ig, 0, sizeof ig);
@@ -59,11 +60,11 @@ int main(int argc, char **argv) {
         if (solver_step(&ig, &pb, fixed ? 1e3 : arg, reason, sizeof reason)) { printf("error %s\n", reason); return 1; }
         if (reads) {
             solver_dense(&ig, &pb, ig.t0 + 0.5 * ig.hs, x);
-            e_dense = fmax(e_dense, fabs(x[0] - sin(ig.t0 + 0.5 * ig.hs)));
+            e_dense = fmax(e_dense, fabs(x[0] - sin(ig.t0 + 0.5 * ig.hs - off)));
         }
         if (ig.pending) {   /* x = 1/2 rising: t = pi/6 + 2 k pi */
-            double k = round((ig.t_ev - M_PI / 6) / (2 * M_PI));
-            e_event = fmax(e_event, fabs(ig.t_ev - (M_PI / 6 + 2 * k * M_PI)));
+            double k = round((ig.t_ev - off - M_PI / 6) / (2 * M_PI));
+            e_event = fmax(e_event, fabs(ig.t_ev - (off + M_PI / 6 + 2 * k * M_PI)));
             n_events++;
             memcpy(x, ig.x_ev, sizeof x);
             solver_start(&ig, &pb, ig.t_ev, x);   /* restart as after an impact */
@@ -72,12 +73,12 @@ int main(int argc, char **argv) {
     printf("t %.17g\n", ig.t);
     printf("x %.17g\n", ig.x[0]);
     printf("q %.17g\n", ig.x[2]);
-    printf("e_x %.17g\n", fabs(ig.x[0] - sin(ig.t)));
-    printf("e_q %.17g\n", fabs(ig.x[2] - (ctx.smooth ? cos(t0) - cos(ig.t) : F(ig.t) - F(t0))));
+    printf("e_x %.17g\n", fabs(ig.x[0] - sin(ig.t - off)));
+    printf("e_q %.17g\n", fabs(ig.x[2] - (ctx.smooth ? cos(0.3) - cos(ig.t - off) : F(ig.t - off) - F(0.3))));
     printf("e_dense %.17g\n", e_dense);
     printf("e_event %.17g\n", e_event);
     printf("events %d\n", n_events);
-    printf("steps %ld\nrejected %ld\nrhs %ld\n", ig.n_steps, ig.n_rejected, ig.n_rhs);
+    printf("steps %ld\nrejected %ld\nrhs %ld\nquad %ld\n", ig.n_steps, ig.n_rejected, ig.n_rhs, ig.n_quad);
     return 0;
 }
 """
@@ -98,9 +99,9 @@ def driver(tmp_path_factory) -> Path:
 
 
 def run(exe: Path, method: int, mode: str, arg: float, kinks: bool = True, smooth: bool = False,
-        reads: bool = True) -> dict:
+        reads: bool = True, offset: float = 0.0) -> dict:
     out = subprocess.run([str(exe), str(method), mode, repr(arg), str(int(kinks)), str(int(smooth)),
-                          str(int(reads))],
+                          str(int(reads)), repr(offset)],
                          capture_output=True, text=True, check=True).stdout
     return {k: float(v) for k, v in (line.split() for line in out.splitlines())}
 
@@ -160,6 +161,17 @@ def test_reading_the_dense_output_changes_the_counters_only(driver, method):
         assert extra % 3 == 0 and 0 < extra <= 3 * (read["steps"] - 3), (extra, read["steps"])
     else:
         assert extra == 0
+
+
+def test_roots_late_in_a_run_stop_at_the_resolution_of_the_time(driver):
+    """The same problem 2000 s later, where the doubles are 2.3e-13 s apart: the kink and
+    event searches stop at 4 units of the last place instead of iterating to their limit
+    for a 1e-13 s bracket that cannot exist (the kink-function evaluations show it)."""
+    early = run(driver, 8, "adaptive", 1e-13)
+    late = run(driver, 8, "adaptive", 1e-13, offset=2000.0)
+    assert late["events"] == early["events"] == 2
+    assert late["e_event"] < 4e-12 and late["e_q"] < 1e-11
+    assert late["quad"] < early["quad"] + 20, (late["quad"], early["quad"])
 
 
 @pytest.mark.parametrize("method", [8, 5])
