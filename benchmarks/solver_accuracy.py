@@ -18,10 +18,11 @@ that reference can be trusted is shown by the other variants at tol 1e-14 and by
 independent scipy step map (DOP853, rtol = atol = 1e-13). The Table I 1-period gait is
 flip-unstable (multiplier -1.58), so an error grows about 2000x over 20 steps.
 
-Cost: Simulator.run_steps(1000, tol): the FMU's counters per gait step, CPU time per step
-(time.process_time, median of --repeats, variants interleaved), and the instructions per
-step of a C driver that makes the same FMI calls, under callgrind (the difference of a
-220-step and a 20-step run, so start-up is left out). The 1000-step runs leave the unstable
+Cost: Simulator.run_steps(1000, tol): the FMU's counters per gait step and CPU time per step
+(time.process_time, median of --repeats, variants interleaved); a C driver that makes the
+same FMI calls (the FMU without Python): its CPU time per step natively (the steps after the
+20th, median of --repeats) and its instructions per step under callgrind (a 220-step run
+minus a 20-step run, so start-up is left out; repeatable under load). The 1000-step runs leave the unstable
 1-period gait for the stable 2-period one after about 40 steps, so their cost is mostly that
 gait's; the accuracy columns are for the first 20 steps only.
 
@@ -165,6 +166,7 @@ DRIVER_C = r"""
 #include <dlfcn.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <time.h>
 typedef struct {
     void (*logger)(void *, const char *, int, const char *, const char *, ...);
     void *(*alloc)(size_t, size_t);
@@ -193,7 +195,8 @@ int main(int argc, char **argv) {
     const double tol = atof(argv[4]);
     const unsigned vr_tol = atoi(argv[5]), vr_count = atoi(argv[6]), vr_T = atoi(argv[7]);
     int count = 0;
-    double t = 0, h = 0.3;
+    double t = 0, h = 0.3, cpu20 = 0;
+    struct timespec ts;
     if (!so) { fprintf(stderr, "%s\n", dlerror()); return 2; }
     SYM(Inst, fmi2Instantiate) SYM(Setup, fmi2SetupExperiment) SYM(Plain, fmi2EnterInitializationMode)
     SYM(Plain, fmi2ExitInitializationMode) SYM(SetR, fmi2SetReal) SYM(SetB, fmi2SetBoolean)
@@ -215,9 +218,15 @@ int main(int argc, char **argv) {
             fmi2GetReal(c, &vr_T, 1, &T);
             count = now;
             h = 0.8 * T > 1e-3 ? 0.8 * T : 1e-3;
+            if (count == 20) {
+                clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+                cpu20 = ts.tv_sec + 1e-9 * ts.tv_nsec;
+            }
         }
     }
-    printf("%d %.17g\n", count, t);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    /* strikes, time, CPU seconds a step after the 20th */
+    printf("%d %.17g %.17g\n", count, t, (ts.tv_sec + 1e-9 * ts.tv_nsec - cpu20) / (count - 20));
     fmi2Terminate(c);
     fmi2FreeInstance(c);
     return 0;
@@ -225,15 +234,16 @@ int main(int argc, char **argv) {
 """
 
 
-class Callgrind:
+class NativeLoop:
+    """The C driver: instructions per step under callgrind, CPU time per step natively."""
+
     def __init__(self, workdir: Path):
         self.workdir = workdir
         self.problem = None
         self.exe = workdir / "solver_loop"
         cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-        if not shutil.which("valgrind"):
-            self.problem = "valgrind not found"
-        elif not cc:
+        self.valgrind = shutil.which("valgrind")
+        if not cc:
             self.problem = "no C compiler"
         else:
             (workdir / "solver_loop.c").write_text(DRIVER_C)
@@ -246,11 +256,11 @@ class Callgrind:
         m = re.search(r"^(?:summary|totals):\s*(\d+)", out.read_text(), re.M)
         return int(m.group(1))
 
-    def per_step(self, fmu: Path, tol: float, params: dict | None) -> float:
+    def _target(self, fmu: Path, params: dict | None) -> tuple[Path, str, list[str]]:
         import fmpy
         md = fmpy.read_model_description(str(fmu))
         vr = {v.name: v.valueReference for v in md.modelVariables}
-        d = self.workdir / fmu.stem
+        d = self.workdir / f"{fmu.parent.name}-{fmu.stem}"
         if not d.exists():
             with zipfile.ZipFile(fmu) as z:
                 z.extractall(d)
@@ -258,12 +268,29 @@ class Callgrind:
         args = [str(vr["tol"]), str(vr["step_count"]), str(vr["T_last"])]
         for name, value in (params or {}).items():
             args += [str(vr[name]), str(int(bool(value)))]
-        a = self._instructions(so, md.guid, 20, tol, args)
-        b = self._instructions(so, md.guid, 220, tol, args)
+        return so, md.guid, args
+
+    def instructions(self, fmu: Path, tol: float, params: dict | None) -> float:
+        """Instructions per step: a 220-step run minus a 20-step run, over 200."""
+        so, guid, args = self._target(fmu, params)
+        a = self._instructions(so, guid, 20, tol, args)
+        b = self._instructions(so, guid, 220, tol, args)
         return (b - a) / 200
+
+    def cpu_us(self, fmu: Path, tol: float, params: dict | None, steps: int) -> float:
+        """CPU time per step (us) of a native run, the steps after the 20th."""
+        so, guid, args = self._target(fmu, params)
+        out = subprocess.run([str(self.exe), str(so), guid, str(steps + 20), repr(tol), *args],
+                             capture_output=True, text=True, check=True).stdout.split()
+        return float(out[2]) * 1e6
 
 
 # ---------------------------------------------------------------------------- main
+def _load() -> list[str]:
+    path = Path("/proc/loadavg")
+    return path.read_text().split()[:3] if path.exists() else ["?"]
+
+
 def fmt(v: float, spec: str = ".2e") -> str:
     return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
@@ -331,39 +358,53 @@ def main(argv: list[str] | None = None) -> int:
         c = v.counters()
         r["evals"], r["steps"], r["rejected"], r["quad"] = (x / args.steps for x in c)
         r["times"] = []
-    load_before = Path("/proc/loadavg").read_text().split()[:3] if Path("/proc/loadavg").exists() else ["?"]
+    native = NativeLoop(Path(tempfile.mkdtemp(prefix="solver-loop-")))
+    load_before = _load()
+    for r in rows:
+        r["c_times"] = []
     for _ in range(args.repeats):
         for r in rows:
             t0 = time.process_time()
             r["variant"].run(args.steps, r["tol"])
             r["times"].append((time.process_time() - t0) / args.steps * 1e6)
-    load_after = Path("/proc/loadavg").read_text().split()[:3] if Path("/proc/loadavg").exists() else ["?"]
-    cg = None if args.no_callgrind else Callgrind(Path(tempfile.mkdtemp(prefix="solver-cg-")))
+            if not native.problem:
+                r["c_times"].append(native.cpu_us(r["variant"].sim.path, r["tol"], r["variant"].params,
+                                                  args.steps))
+    load_after = _load()
     for r in rows:
         v = r["variant"]
         r["instr"] = math.nan
-        if cg and not cg.problem:
-            r["instr"] = cg.per_step(v.sim.path, r["tol"], v.params)
+        if not args.no_callgrind and not native.problem and native.valgrind:
+            r["instr"] = native.instructions(v.sim.path, r["tol"], v.params)
 
     base = {r["tol"]: r for r in rows if r["variant"].name == variants[0].name}
     print(f"\nCost per gait step (Simulator.run_steps({args.steps}), CPU median of {args.repeats}) and errors "
           f"against the reference (max over the first 3 / 20 steps):")
     head = (f"{'variant':8s} {'tol':>8s} {'':11s} {'evals':>6s} {'steps':>6s} {'rej':>5s} {'quad':>5s} "
-            f"{'us':>6s} {'Minstr':>7s} {'vs before':>9s} "
+            f"{'us':>6s} {'C us':>6s} {'Minstr':>7s} {'vs before':>9s} "
             + " ".join(f"{k + n:>8s}" for k in KEYS for n in ("3", "20")))
     print(head)
-    ref_us = statistics.median(base[1e-10]["times"]) if 1e-10 in base else math.nan
+    ref = base.get(1e-10)
     for r in rows:
-        us = statistics.median(r["times"])
+        us, c_us = statistics.median(r["times"]), statistics.median(r["c_times"]) if r["c_times"] else math.nan
+        ratio = r["instr"] if not math.isnan(r["instr"]) else c_us
+        ref_ratio = (ref["instr"] if not math.isnan(ref["instr"]) else statistics.median(ref["c_times"])) \
+            if ref and ref["c_times"] else math.nan
         print(f"{r['variant'].name:8s} {r['tol']:8.2g} {r['label']:11s} {r['evals']:6.1f} {r['steps']:6.2f} "
-              f"{r['rejected']:5.2f} {fmt(r['quad'], '5.0f')} {us:6.1f} {fmt(r['instr'] / 1e6, '7.3f')} "
-              f"{ref_us / us:8.2f}x " + " ".join(f"{r[k + n]:8.1e}" for k in KEYS for n in ("3", "20")))
+              f"{r['rejected']:5.2f} {fmt(r['quad'], '5.0f')} {us:6.1f} {fmt(c_us, '6.1f')} "
+              f"{fmt(r['instr'] / 1e6, '7.3f')} {fmt(ref_ratio / ratio, '8.2f')}x "
+              + " ".join(f"{r[k + n]:8.1e}" for k in KEYS for n in ("3", "20")))
     print(f"\nload average {' '.join(load_before)} before the timed runs, {' '.join(load_after)} after "
-          f"({os.cpu_count()} CPUs); 'vs before' is the CPU-time ratio to before at tol 1e-10.")
-    if cg and cg.problem:
-        print(f"callgrind: not run ({cg.problem})")
+          f"({os.cpu_count()} CPUs).")
     print("evals: right-hand-side evaluations; quad: evaluations of the quadratures' integrand and kink "
-          "functions (not counted by 'before', which had none); both per gait step.")
+          "functions (not counted by 'before', which had none); both per gait step. us: CPU time of "
+          "Simulator.run_steps (Python, ctypes and the FMU); C us: CPU time of the C driver making the same "
+          "FMI calls (the FMU alone); Minstr: its instructions under callgrind; 'vs before': the "
+          "instruction ratio to before at tol 1e-10 (C us if callgrind did not run).")
+    if native.problem:
+        print(f"C driver: not run ({native.problem})")
+    elif not native.valgrind:
+        print("callgrind: not run (valgrind not found)")
     print(f"total {time.time() - t_start:.0f} s")
     return 0
 
