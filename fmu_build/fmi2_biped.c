@@ -6,7 +6,8 @@
  * generated header model_vars.h (written from model/variables.toml). This file holds only
  * the FMI plumbing: the instance and its state machine, setters and getters with checks,
  * the heel-strike event logic, co-simulation on top of the solver in cosim_solver.c
- * (Dormand-Prince 5(4) with dense output and event location) and FMU state handling.
+ * (DOP853 or Dormand-Prince 5(4) with dense output, event location and quadratures) and FMU
+ * state handling.
  */
 #include <float.h>
 #include <math.h>
@@ -348,11 +349,25 @@ static int accept_cb(void *ctx, int which, const double *x) {
     return which != 0 || is_heel_strike((Model *)ctx, x); /* step over the scuffing crossing */
 }
 
-/* |input power| has a kink where theta_H' changes sign (swing-leg retraction) */
-static double kink_cb(void *ctx, const double *x) { (void)ctx; return x[2] - x[3]; }
+/* work and abs_work are quadratures; |p1| + |p2| has kinks where a joint power changes sign */
+static void integrand_cb(void *ctx, const double *x, double *q) {
+    Model *m = (Model *)ctx;
+    const double *p = params(m), *u = inputs(m);
+    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p;
+    m->res[0] = q;
+    pvpdw_integrand(m->arg, m->res, m->iw, m->w, 0);
+}
+
+static void kinks_cb(void *ctx, const double *x, double *k) {
+    Model *m = (Model *)ctx;
+    const double *p = params(m), *u = inputs(m);
+    m->arg[0] = x; m->arg[1] = u; m->arg[2] = p;
+    m->res[0] = k;
+    pvpdw_kinks(m->arg, m->res, m->iw, m->w, 0);
+}
 
 static OdeProblem problem(Model *m) {
-    OdeProblem pb = {m, rhs_cb, guards_cb, accept_cb, kink_cb};
+    OdeProblem pb = {m, rhs_cb, guards_cb, accept_cb, integrand_cb, kinks_cb};
     return pb;
 }
 
@@ -360,6 +375,7 @@ static void ig_restart(Model *m) {
     double x[NX];
     OdeProblem pb = problem(m);
     get_x(m, x);
+    m->ig.method = m->bv[BV(VR_dop853)] ? SOLVER_DOP853 : SOLVER_DOPRI5;
     solver_start(&m->ig, &pb, m->time, x);
 }
 
@@ -381,6 +397,7 @@ static void update_counters(Model *m) {
     m->iv[IV(VR_rhs_evaluations)] = clamp_count(m->ig.n_rhs);
     m->iv[IV(VR_solver_steps)] = clamp_count(m->ig.n_steps);
     m->iv[IV(VR_rejected_steps)] = clamp_count(m->ig.n_rejected);
+    m->iv[IV(VR_quadrature_evaluations)] = clamp_count(m->ig.n_quad);
 }
 
 /* Advance the co-simulation to `target`; the visible state is read off the dense output. */
@@ -411,7 +428,7 @@ static fmi2Status cs_advance(Model *m, double target) {
         if (solver_step(ig, &pb, m->r[VR_tol], reason, sizeof reason) < 0)
             return step_failure(m, ig->t, ig->x, reason);
     }
-    if (ig->have_seg) solver_dense(ig, target, x);
+    if (ig->have_seg) solver_dense(ig, &pb, target, x);
     else memcpy(x, ig->x, sizeof x);
     set_x(m, x);
     m->time = target;

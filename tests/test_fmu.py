@@ -319,9 +319,22 @@ def test_solver_counters_are_published(sim):
         sim.run_steps(3, tol=tol)
         n_rhs, n_ok, n_rej = sim.fmu.getInteger([sim.vr[n] for n in
                                                  ("rhs_evaluations", "solver_steps", "rejected_steps")])
-        assert n_rhs == 6 * (n_ok + n_rej) + 1 + 3    # 6 stages a try, FSAL, one restart per impact
+        # DOP853: 11 stages a try, f at the new point when accepted, one evaluation at the
+        # start and one restart per impact; and 3 stages for the dense output of each segment
+        # that needs it (at least the one with the heel strike, at most all)
+        dense, rest = divmod(n_rhs - (12 * n_ok + 11 * n_rej + 1 + 3), 3)
+        assert rest == 0 and 3 <= dense <= n_ok, (n_rhs, n_ok, n_rej)
+        # kink functions sampled at 4 points of each accepted step (5 of a restart's first),
+        # plus the kink search and 8-point Gauss on both sides of each kink (>= 1 a step)
+        n_quad = sim.fmu.getInteger([sim.vr["quadrature_evaluations"]])[0]
+        assert n_quad >= 4 * n_ok + 4 + 3 * 16
         counts.append(n_rhs)
-    assert counts[1] > 2 * counts[0]
+    assert counts[1] > 1.5 * counts[0]
+    sim.run_steps(3, tol=1e-10, params={"dop853": False})
+    n_rhs, n_ok, n_rej = sim.fmu.getInteger([sim.vr[n] for n in
+                                             ("rhs_evaluations", "solver_steps", "rejected_steps")])
+    assert n_rhs == 6 * (n_ok + n_rej) + 1 + 3    # Dormand-Prince 5(4): 6 stages a try, FSAL
+    assert n_rhs > counts[1]
 
 
 def test_late_swing_scuffing_crossing_is_not_a_heel_strike(fmu_path, sim, p_default):
