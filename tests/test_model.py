@@ -172,7 +172,7 @@ def test_work_and_abs_work_are_quadratures_with_located_kinks(table, p_default, 
         assert not ca.depends_on(out, x[n - nq:]), name
     for _ in range(30):
         xv = np.r_[RNG.uniform(-0.6, 0.6, 2), RNG.uniform(-2, 2, 2), RNG.normal(size=2)]
-        uv = RNG.normal(size=2)
+        uv = RNG.normal(size=u.shape[0])
         xdot = np.array(fns["ode"](xv, uv, p_default)).ravel()
         q = np.array(fns["integrand"](xv, uv, p_default)).ravel()
         k = np.array(fns["kinks"](xv, uv, p_default)).ravel()

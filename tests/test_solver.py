@@ -205,6 +205,7 @@ def _reference_step(state, params: dict, u: tuple[float, float]):
     fns = biped.functions()
     ode, kinks, integrand = fns["ode"], fns["kinks"], fns["integrand"]
     p = prm.vector(params)
+    u = np.r_[u, np.zeros(ode.size1_in(1) - len(u))]   # the torques; other inputs (dphi) 0
 
     def f(t, x):
         return np.array(ode(np.r_[x, 0, 0], u, p)).ravel()[:4]

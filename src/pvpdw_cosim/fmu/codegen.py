@@ -89,8 +89,8 @@ def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, mo
         f"#define N_PARAMS {len(params)}",
         f"#define N_INDICATORS {n_indicators(fns)}",
         # the last N_QUADRATURES states are quadratures (biped.quadrature_rates)
-        f"#define N_QUADRATURES {fns['integrand'].size1_out(0)}",
-        f"#define N_KINKS {fns['kinks'].size1_out(0)}",
+        f"#define N_QUADRATURES {fns['integrand'].size1_out(0) if 'integrand' in fns else 0}",
+        f"#define N_KINKS {fns['kinks'].size1_out(0) if 'kinks' in fns else 0}",
     ]
     # CasADi work sizes: the maximum over all functions, so one work area serves all
     for what in ("arg", "res", "iw", "w"):

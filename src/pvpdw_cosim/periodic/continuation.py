@@ -14,6 +14,9 @@ doubling the branch of twice the period is entered along the -1 eigenvector (swi
 """
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -248,6 +251,8 @@ def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tupl
         sink.append(branch)
     ds, cur = settings.ds, first
     while not branch.end:
+        if _STOP.is_set():   # Ctrl-C, taken here between two points rather than inside CasADi
+            raise KeyboardInterrupt
         if len(branch.points) >= settings.max_points:
             branch.end = "max_points"
             break
@@ -351,6 +356,26 @@ def first_point(system: BranchSystem, gait: PeriodicGait, direction: float) -> B
     return system.point(z, gait.p, e, gait.info)
 
 
+_STOP = threading.Event()
+
+
+@contextlib.contextmanager
+def stop_on_interrupt():
+    """While continuing, Ctrl-C (SIGINT) asks the loop to stop at the next point: a
+    KeyboardInterrupt raised inside a CasADi call would come out as a RuntimeError, and the
+    points traced so far are kept. Only in the main thread (where signals arrive)."""
+    _STOP.clear()
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, lambda signum, frame: _STOP.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float] | None = None, *,
             period: int = 1, max_period: int = 4, scheme: Scheme = Scheme(),
             codegen: bool = False, settings: Settings = Settings(), progress: bool = False,
@@ -361,6 +386,7 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
     The first gait is `start_gait` (its parameters are used; its value of `name` must be
     `start`) or solve_periodic_gait(period, overrides with name = start).
     """
+    stack = contextlib.ExitStack()
     parameters.convert(name, start)
     parameters.convert(name, stop)
     if start == stop:
@@ -379,6 +405,7 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
     bar = Progress(["continuation"], [1000], enabled=progress, interval=2.0, unit="‰")
     branches: list[Branch] = []
     try:
+        stack.enter_context(stop_on_interrupt())
         gait = start_gait or solve_periodic_gait(period, {**base, name: start}, scheme=scheme, codegen=codegen)
         sys1 = branch_system(name, gait.k, scheme, codegen)
         first = first_point(sys1, gait, np.sign(stop - start))
@@ -408,7 +435,10 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
             branches[-1].end = "interrupted"
         return Analysis(name, start, stop, base, branches, interrupted=True)
     finally:
+        stack.close()
         bar.close()
+    if _STOP.is_set():   # interrupted while the last branch was being finished
+        return Analysis(name, start, stop, base, branches, interrupted=True)
     return Analysis(name, start, stop, base, branches)
 
 
