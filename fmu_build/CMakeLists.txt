@@ -10,6 +10,8 @@ set(MODEL_IDENTIFIER pvpdw_biped CACHE STRING "FMI modelIdentifier (name of the 
 # thread checks (tests/test_memcheck.py).
 option(PVPDW_BUILD_EXAMPLE "also build the example co-simulation driver" ON)
 option(PVPDW_BUILD_STRESS "also build the stress driver (cycles, instances, threads)" OFF)
+# The benchmark's C loop (`pvpdw bench`, row c-loop) dlopens an FMU binary; POSIX only.
+option(PVPDW_BUILD_BENCH "also build the benchmark's C loop (bench_loop)" OFF)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
@@ -42,4 +44,12 @@ if(PVPDW_BUILD_STRESS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/stress_cosim.c)
   if(NOT MSVC)
     target_link_libraries(stress_cosim PRIVATE m)
   endif()
+endif()
+
+if(PVPDW_BUILD_BENCH AND NOT WIN32 AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench_loop.c)
+  add_executable(bench_loop bench_loop.c)
+  target_include_directories(bench_loop PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  set_target_properties(bench_loop PROPERTIES C_STANDARD 99)
+  target_compile_options(bench_loop PRIVATE -Wall)
+  target_link_libraries(bench_loop PRIVATE ${CMAKE_DL_LIBS})
 endif()

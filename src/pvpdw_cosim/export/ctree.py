@@ -26,6 +26,7 @@ from pvpdw_cosim.model.variables import load
 
 EXAMPLE = "example_cosim.c"
 STRESS = "stress_cosim.c"
+BENCH = "bench_loop.c"   # the benchmark's C loop (pvpdw_cosim.bench.native)
 
 # compiler flags of the checked build variants
 VARIANTS = {
@@ -72,8 +73,10 @@ def _layer_file(name: str) -> bytes:
     return (resources.files("pvpdw_cosim.fmu_build") / name).read_bytes()
 
 
-def export_c(dest: Path, stress: bool = False) -> str:
-    """Write the standalone C tree into `dest` (created if needed); return the GUID."""
+def export_c(dest: Path, stress: bool = False, bench: bool = False) -> str:
+    """Write the standalone C tree into `dest` (created if needed); return the GUID.
+
+    stress, bench: also write the stress driver, the benchmark's C loop."""
     dest = Path(dest)
     if dest.exists() and not dest.is_dir():
         raise ExportError(f"{dest} exists and is not a folder")
@@ -81,6 +84,8 @@ def export_c(dest: Path, stress: bool = False) -> str:
     (dest / EXAMPLE).write_bytes(_layer_file(EXAMPLE))
     if stress:
         (dest / STRESS).write_bytes(_layer_file(STRESS))
+    if bench:
+        (dest / BENCH).write_bytes(_layer_file(BENCH))
     xml = description.model_description(load(), guid, biped.functions()["jacobian"])
     (dest / "modelDescription.xml").write_text(xml)
     lib = codegen.MODEL_IDENTIFIER + _shared_suffix()
@@ -104,7 +109,7 @@ def _run(cmd: list[str], log: Path, env: dict | None = None) -> None:
 
 
 def cmake_build(tree: Path, build_dir: Path, build_type: str = "Release", c_flags: str = "",
-                stress: bool = False) -> dict[str, Path]:
+                stress: bool = False, bench: bool = False) -> dict[str, Path]:
     """Configure and build `tree` with CMake; return the paths of what was built."""
     cmake = shutil.which("cmake")
     if cmake is None:
@@ -114,7 +119,7 @@ def cmake_build(tree: Path, build_dir: Path, build_type: str = "Release", c_flag
     log = build_dir / "build.log"
     log.write_text("")
     cfg = [cmake, "-S", str(tree), "-B", str(build_dir), f"-DCMAKE_BUILD_TYPE={build_type}",
-           f"-DPVPDW_BUILD_STRESS={'ON' if stress else 'OFF'}"]
+           f"-DPVPDW_BUILD_STRESS={'ON' if stress else 'OFF'}", f"-DPVPDW_BUILD_BENCH={'ON' if bench else 'OFF'}"]
     if c_flags:
         cfg.append(f"-DCMAKE_C_FLAGS={c_flags}")
     _run(cfg, log)
@@ -150,7 +155,7 @@ def built_outputs(build_dir: Path, build_type: str) -> dict[str, Path]:
     """The library and programs present in a build folder (single- or multi-config)."""
     exe = ".exe" if os.name == "nt" else ""
     names = {"library": codegen.MODEL_IDENTIFIER + _shared_suffix(),
-             "example": "example_cosim" + exe, "stress": "stress_cosim" + exe}
+             "example": "example_cosim" + exe, "stress": "stress_cosim" + exe, "bench": "bench_loop" + exe}
     found = {}
     for key, name in names.items():
         for candidate in (build_dir / name, build_dir / build_type / name):

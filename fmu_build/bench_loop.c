@@ -1,0 +1,271 @@
+/*
+ * bench_loop.c: the benchmark's C loop (`pvpdw bench`, row c-loop). It dlopens an FMU's
+ * binary and walks N heel-strike-to-heel-strike steps through the co-simulation interface
+ * with the FMI calls pvpdw_cosim.simulate.Simulator.run makes, and times each run.
+ * Built with -DPVPDW_BUILD_BENCH=ON (src/pvpdw_cosim/bench/native.py builds and runs it).
+ *
+ *     bench_loop NAME=VALUE ...      lists are comma-separated; every name is required
+ *
+ *   lib, guid             the FMU's shared library and its GUID
+ *   steps, repeats        heel strikes per run, timed runs
+ *   warmup                heel strikes of one untimed run first (0: none)
+ *   tol                   the FMU's solver tolerance (parameter `tol`)
+ *   first_comm_step, comm_step_fraction, min_comm_step
+ *                         the gait-following communication step: the first is
+ *                         first_comm_step, then comm_step_fraction of the last step period,
+ *                         at least min_comm_step (the Simulator's rule: the caller passes
+ *                         simulate.py's constants, so there is one definition of it)
+ *   vr_tol, vr_u, vr_x    value references of `tol`, the two inputs, the four states
+ *   x                     the post-impact start state (four numbers)
+ *   vr_count              value reference of `step_count`
+ *   vr_rhs                the Integer output counting RHS evaluations (-1: none)
+ *   vr_rec, i_T           the per-step record read at each heel strike; index of T in it
+ *
+ * A communication step that holds two heel strikes is redone in halves from the FMU state
+ * saved before it (as the Simulator does). CPU time is clock_gettime(CLOCK_PROCESS_CPUTIME_ID)
+ * around each run (reset, initialization and the steps); the RHS counter is read after the
+ * clock stops, and the work a rollback undoes is added back. Prints one JSON object:
+ * {"steps", "fell", "do_steps", "redo", "n_rhs", "cpu": [...], "wall": [...], "first": [...],
+ * "x_end": [...]} (counts of the last run; "first": the first heel strike's record).
+ * Exit code 0: done; 1: bad arguments; 2: the library or a symbol is missing; 3: an FMI call
+ * failed.
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <dlfcn.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "fmi2Functions.h"
+
+#define MAX_REC 64
+#define MAX_REPEATS 1000
+
+/* ------------------------------------------------------------------ arguments */
+static int n_args;
+static char **args;
+
+static const char *arg(const char *name) {
+    size_t n = strlen(name);
+    for (int i = 0; i < n_args; i++)
+        if (strncmp(args[i], name, n) == 0 && args[i][n] == '=') return args[i] + n + 1;
+    fprintf(stderr, "bench_loop: missing argument %s=...\n", name);
+    exit(1);
+}
+
+static double arg_real(const char *name) {
+    char *end;
+    const char *s = arg(name);
+    double v = strtod(s, &end);
+    if (end == s || *end) { fprintf(stderr, "bench_loop: %s=%s is not a number\n", name, s); exit(1); }
+    return v;
+}
+
+static long arg_int(const char *name) {
+    char *end;
+    const char *s = arg(name);
+    long v = strtol(s, &end, 10);
+    if (end == s || *end) { fprintf(stderr, "bench_loop: %s=%s is not an integer\n", name, s); exit(1); }
+    return v;
+}
+
+/* A comma-separated list of at most `cap` numbers; returns how many. */
+static int arg_list(const char *name, double *out, int cap) {
+    const char *s = arg(name);
+    int n = 0;
+    while (*s) {
+        char *end;
+        if (n == cap) { fprintf(stderr, "bench_loop: %s has more than %d entries\n", name, cap); exit(1); }
+        out[n++] = strtod(s, &end);
+        if (end == s || (*end && *end != ',')) { fprintf(stderr, "bench_loop: bad list %s\n", name); exit(1); }
+        s = *end ? end + 1 : end;
+    }
+    return n;
+}
+
+static int arg_vrs(const char *name, fmi2ValueReference *out, int cap, int need) {
+    double v[MAX_REC];
+    int n = arg_list(name, v, cap < MAX_REC ? cap : MAX_REC);
+    if (need >= 0 && n != need) { fprintf(stderr, "bench_loop: %s needs %d entries\n", name, need); exit(1); }
+    for (int i = 0; i < n; i++) out[i] = (fmi2ValueReference)v[i];
+    return n;
+}
+
+/* ------------------------------------------------------------------ the FMU */
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    (void)env; (void)name;
+    if (status != fmi2OK) fprintf(stderr, "[%s] %s\n", category, message);
+}
+
+static double now(clockid_t id) {
+    struct timespec ts;
+    clock_gettime(id, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+static struct {
+    fmi2InstantiateTYPE *Instantiate;
+    fmi2FreeInstanceTYPE *FreeInstance;
+    fmi2SetupExperimentTYPE *SetupExperiment;
+    fmi2EnterInitializationModeTYPE *EnterInitializationMode;
+    fmi2ExitInitializationModeTYPE *ExitInitializationMode;
+    fmi2ResetTYPE *Reset;
+    fmi2SetRealTYPE *SetReal;
+    fmi2GetRealTYPE *GetReal;
+    fmi2GetIntegerTYPE *GetInteger;
+    fmi2DoStepTYPE *DoStep;
+    fmi2GetFMUstateTYPE *GetFMUstate;
+    fmi2SetFMUstateTYPE *SetFMUstate;
+    fmi2FreeFMUstateTYPE *FreeFMUstate;
+} F;
+
+#define SYM(name)                                                             \
+    do {                                                                      \
+        *(void **)&F.name = dlsym(lib, "fmi2" #name);                         \
+        if (!F.name) { fprintf(stderr, "bench_loop: no fmi2" #name "\n"); return 2; } \
+    } while (0)
+#define CHECK(call)                                                           \
+    do {                                                                      \
+        if ((call) > fmi2Warning) { fprintf(stderr, "bench_loop: failed: " #call "\n"); return 3; } \
+    } while (0)
+
+/* What one run needs and what it leaves. */
+static struct {
+    double tol, first_comm_step, comm_step_fraction, min_comm_step, x0[4];
+    fmi2ValueReference vr_tol, vr_u[2], vr_x[4], vr_count, vr_rhs, vr_rec[MAX_REC];
+    int has_rhs, n_rec, i_T;
+    /* results of the last run */
+    long do_steps, redo, steps, lost;
+    int fell;
+    double first[MAX_REC], x_end[4];
+} R;
+
+/* Reset, initialize at the start state, walk n heel strikes. 0 or an exit code. */
+static int walk(fmi2Component c, long n, int reset) {
+    const double u0[2] = {0, 0};
+    double t = 0, h_gait = R.first_comm_step, rec[MAX_REC];
+    fmi2Integer count = 0, newc, rhs_now, rhs_back;
+    fmi2FMUstate saved = NULL;
+    long lost = 0;
+    if (reset) CHECK(F.Reset(c));
+    CHECK(F.SetReal(c, &R.vr_tol, 1, &R.tol));
+    CHECK(F.SetReal(c, R.vr_u, 2, u0));
+    CHECK(F.SetReal(c, R.vr_x, 4, R.x0));
+    CHECK(F.SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+    CHECK(F.EnterInitializationMode(c));
+    CHECK(F.ExitInitializationMode(c));
+    R.do_steps = R.redo = 0;
+    R.fell = 0;
+    while (count < n) {
+        double h = h_gait;
+        CHECK(F.GetFMUstate(c, &saved));
+        fmi2Status st = F.DoStep(c, t, h, fmi2True);
+        R.do_steps++;
+        if (st == fmi2Discard) { R.fell = 1; break; }
+        if (st > fmi2Warning) { fprintf(stderr, "bench_loop: fmi2DoStep failed\n"); return 3; }
+        t += h;
+        CHECK(F.GetInteger(c, &R.vr_count, 1, &newc));
+        if (newc > count + 1) { /* two heel strikes in one communication step: redo in halves */
+            if (R.has_rhs) CHECK(F.GetInteger(c, &R.vr_rhs, 1, &rhs_now));
+            CHECK(F.SetFMUstate(c, saved));
+            if (R.has_rhs) {
+                CHECK(F.GetInteger(c, &R.vr_rhs, 1, &rhs_back));
+                lost += rhs_now - rhs_back;
+            }
+            t -= h;
+            h_gait = h / 2;
+            R.redo++;
+            continue;
+        }
+        if (newc > count) {
+            CHECK(F.GetReal(c, R.vr_rec, R.n_rec, rec));
+            if (count == 0) memcpy(R.first, rec, sizeof(double) * R.n_rec);
+            count = newc;
+            h_gait = R.comm_step_fraction * rec[R.i_T];
+            if (h_gait < R.min_comm_step) h_gait = R.min_comm_step;
+        }
+    }
+    CHECK(F.GetReal(c, R.vr_x, 4, R.x_end));
+    F.FreeFMUstate(c, &saved);
+    R.steps = count;
+    R.lost = lost;
+    return 0;
+}
+
+static void print_list(const char *name, const double *v, int n, const char *fmt) {
+    printf(", \"%s\": [", name);
+    for (int i = 0; i < n; i++) {
+        if (i) printf(", ");
+        printf(fmt, v[i]);
+    }
+    printf("]");
+}
+
+int main(int argc, char **argv) {
+    n_args = argc - 1;
+    args = argv + 1;
+    const char *path = arg("lib"), *guid = arg("guid");
+    long n_steps = arg_int("steps"), warmup = arg_int("warmup"), vr_rhs = arg_int("vr_rhs");
+    int repeats = (int)arg_int("repeats");
+    double x0[MAX_REC];
+    if (n_steps < 1 || warmup < 0 || repeats < 1 || repeats > MAX_REPEATS) {
+        fprintf(stderr, "bench_loop: need steps >= 1, warmup >= 0, 1 <= repeats <= %d\n", MAX_REPEATS);
+        return 1;
+    }
+    R.tol = arg_real("tol");
+    R.first_comm_step = arg_real("first_comm_step");
+    R.comm_step_fraction = arg_real("comm_step_fraction");
+    R.min_comm_step = arg_real("min_comm_step");
+    if (!(R.first_comm_step > 0 && R.comm_step_fraction > 0 && R.min_comm_step > 0)) {
+        fprintf(stderr, "bench_loop: the communication-step rule needs positive numbers\n");
+        return 1;
+    }
+    arg_vrs("vr_tol", &R.vr_tol, 1, 1);
+    arg_vrs("vr_u", R.vr_u, 2, 2);
+    arg_vrs("vr_x", R.vr_x, 4, 4);
+    arg_vrs("vr_count", &R.vr_count, 1, 1);
+    if (arg_list("x", x0, 4) != 4) { fprintf(stderr, "bench_loop: x needs 4 entries\n"); return 1; }
+    memcpy(R.x0, x0, sizeof R.x0);
+    R.n_rec = arg_vrs("vr_rec", R.vr_rec, MAX_REC, -1);
+    R.i_T = (int)arg_int("i_T");
+    if (R.i_T < 0 || R.i_T >= R.n_rec) { fprintf(stderr, "bench_loop: i_T is not in vr_rec\n"); return 1; }
+    R.has_rhs = vr_rhs >= 0;
+    R.vr_rhs = R.has_rhs ? (fmi2ValueReference)vr_rhs : 0;
+
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { fprintf(stderr, "bench_loop: %s\n", dlerror()); return 2; }
+    SYM(Instantiate); SYM(FreeInstance); SYM(SetupExperiment); SYM(EnterInitializationMode);
+    SYM(ExitInitializationMode); SYM(Reset); SYM(SetReal); SYM(GetReal); SYM(GetInteger);
+    SYM(DoStep); SYM(GetFMUstate); SYM(SetFMUstate); SYM(FreeFMUstate);
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = F.Instantiate("bench", fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False);
+    if (!c) { fprintf(stderr, "bench_loop: fmi2Instantiate failed\n"); return 3; }
+
+    static double cpu[MAX_REPEATS], wall[MAX_REPEATS];
+    long n_rhs = -1;
+    int rc, used = 0;
+    if (warmup > 0 && (rc = walk(c, warmup, used++)) != 0) return rc;
+    for (int r = 0; r < repeats; r++) {
+        double c0 = now(CLOCK_PROCESS_CPUTIME_ID), w0 = now(CLOCK_MONOTONIC);
+        if ((rc = walk(c, n_steps, used++)) != 0) return rc;
+        cpu[r] = now(CLOCK_PROCESS_CPUTIME_ID) - c0;
+        wall[r] = now(CLOCK_MONOTONIC) - w0;
+        if (R.has_rhs) { /* the counter (since initialization), read after the clock stopped */
+            fmi2Integer rhs;
+            if (F.GetInteger(c, &R.vr_rhs, 1, &rhs) > fmi2Warning) return 3;
+            n_rhs = rhs + R.lost;
+        }
+        if (R.fell) { repeats = r + 1; break; }
+    }
+    printf("{\"steps\": %ld, \"fell\": %d, \"do_steps\": %ld, \"redo\": %ld, \"n_rhs\": %ld",
+           R.steps, R.fell, R.do_steps, R.redo, n_rhs);
+    print_list("cpu", cpu, repeats, "%.9g");
+    print_list("wall", wall, repeats, "%.9g");
+    print_list("first", R.first, R.n_rec, "%.17g");
+    print_list("x_end", R.x_end, 4, "%.17g");
+    printf("}\n");
+    F.FreeInstance(c);
+    return 0;
+}
