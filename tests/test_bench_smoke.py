@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from pvpdw_cosim import bench
+from pvpdw_cosim.bench import baseline
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,11 +27,11 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
     expected = [k for k in bench.ALL_ROWS if k not in bench.QUICK_SKIP]
     assert keys == expected
     rows = {row["key"]: row for row in data["rows"]}
-    for k in ("fmpy-sim", "fmpy-bare", "c-loop", "scipy-numpy", "scipy-casadi", "cvodes", "sweep-1p"):
+    for k in ("fmpy-sim", "c-loop", "scipy-numpy", "scipy-casadi", "cvodes", "sweep-1p"):
         assert rows[k]["seconds"] and rows[k]["seconds"] > 0, k
         assert rows[k]["n_rhs"] and rows[k]["n_rhs"] > 0, k
-    # every FMU path counts the same evaluations: the same calls reach the same solver
-    assert rows["fmpy-sim"]["n_rhs"] == rows["fmpy-bare"]["n_rhs"] == rows["c-loop"]["n_rhs"]
+    # both FMU paths count the same evaluations: the same calls reach the same solver
+    assert rows["fmpy-sim"]["n_rhs"] == rows["c-loop"]["n_rhs"]
     acc = data["accuracy"]
     assert acc["passed"] and acc["fmu_vs_scipy"] < 1e-6
     assert len(data["targets"]) == 5
@@ -42,5 +43,5 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
 
 def test_numpy_baseline_is_the_model():
     """The hand-written numpy RHS and impact agree with biped.py."""
-    assert bench.check_numpy_model(bench.NumpyBiped()) < 1e-9
-    assert bench.check_numpy_model(bench.NumpyBiped({"l_T": -0.2, "R": 0.5, "psi": 0.1})) < 1e-9
+    assert baseline.check_numpy_model(baseline.NumpyBiped()) < 1e-9
+    assert baseline.check_numpy_model(baseline.NumpyBiped({"l_T": -0.2, "R": 0.5, "psi": 0.1})) < 1e-9

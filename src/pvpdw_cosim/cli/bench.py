@@ -7,13 +7,15 @@ from pathlib import Path
 
 from pvpdw_cosim.cli.args import output_file, positive_int
 
-ROWS = ("fmpy-sim", "fmpy-bare", "c-loop", "scipy-numpy", "scipy-casadi", "scipy-casadi-buf",
+# the rows of pvpdw_cosim.bench.ALL_ROWS, in order (tests/test_layout.py checks they agree)
+ROWS = ("fmpy-sim", "c-loop", "scipy-numpy", "scipy-casadi", "scipy-casadi-buf",
         "cvodes", "cvodes-adams", "sweep-1p", "sweep-2p", "sweep-1p-1e-08", "fixed-point",
         "continuation", "continuation-cg")
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from pvpdw_cosim import bench
+    from pvpdw_cosim.bench import report
     if args.json:
         output_file(args.json, (".json",))
     if args.fmu:
@@ -23,9 +25,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.repeats:
         sizes.repeats = args.repeats
     rows, acc, info = bench.run(sizes, args.only, args.skip, quick=args.quick, fmu=args.fmu)
-    print(bench.report(rows, acc, info, markdown=args.markdown, quick=args.quick))
+    print(report.text(rows, acc, info, markdown=args.markdown, quick=args.quick))
     if args.json:
-        Path(args.json).write_text(json.dumps(bench.to_json(rows, acc, info), indent=1) + "\n")
+        Path(args.json).write_text(json.dumps(report.to_json(rows, acc, info), indent=1) + "\n")
     if acc.get("steps_compared") and not acc.get("passed"):
         return 1
     return 0
@@ -34,7 +36,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true",
                    help="tiny sizes, one repeat (a smoke test: seconds, not a measurement)")
-    p.add_argument("--repeats", type=positive_int, help="repeats of the step rows (default 5; median)")
+    p.add_argument("--repeats", type=positive_int,
+                   help="repeats of the step rows (default 5; median; fmpy-sim and c-loop interleaved)")
     p.add_argument("--only", nargs="+", metavar="ROW", choices=ROWS,
                    help=f"rows to run ({', '.join(ROWS)})")
     p.add_argument("--skip", nargs="+", metavar="ROW", choices=ROWS, help="rows to leave out")

@@ -1,0 +1,89 @@
+"""The benchmark's C loop: fmu_build/bench_loop.c, built with CMake and run on an FMU binary.
+
+`driver()` builds the program once per build of the sources (the exported C tree with
+`-DPVPDW_BUILD_BENCH=ON`, see export/ctree.py) and keeps it in the FMU cache. `run_loop`
+runs it on the binary a Simulator extracted, so the C loop and the Python rows time the same
+library, and passes the Simulator's communication-step rule (simulate.FIRST_COMM_STEP, ...)
+as arguments: the rule is defined once, in simulate.py.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+from pvpdw_cosim.cache import cache_dir
+from pvpdw_cosim.errors import BuildError, FMUError
+from pvpdw_cosim.export.ctree import BENCH, cmake_build, export_c
+from pvpdw_cosim.fmu.build import build_key
+from pvpdw_cosim.params import STATES, default_state
+from pvpdw_cosim.simulate import COMM_STEP_FRACTION, FIRST_COMM_STEP, MIN_COMM_STEP, PLUS, STEP_FIELDS
+
+
+def driver() -> Path:
+    """The built C loop (cached); BuildError when it cannot be built."""
+    if os.name == "nt":
+        raise BuildError("the C loop (bench_loop.c) needs POSIX dlopen and clock_gettime")
+    source = (resources.files("pvpdw_cosim.fmu_build") / BENCH).read_bytes()
+    exe = cache_dir(build_key()) / f"bench_loop-{hashlib.sha256(source).hexdigest()[:12]}"
+    if exe.exists():
+        return exe
+    work = Path(tempfile.mkdtemp(prefix=".bench-loop-build-", dir=exe.parent))
+    export_c(work / "src", bench=True)
+    built = cmake_build(work / "src", work / "build", "Release", bench=True)
+    if "bench" not in built:
+        raise BuildError(f"the build finished but bench_loop is not in {work / 'build'}")
+    tmp = exe.with_name(f".{exe.name}.{os.getpid()}.tmp")
+    shutil.copy2(built["bench"], tmp)
+    tmp.replace(exe)               # never a half-written program under the final name
+    shutil.rmtree(work, ignore_errors=True)   # (kept when the build fails: the log is in it)
+    return exe
+
+
+def record_layout(sim) -> tuple[list[int], int, int]:
+    """Value references of the per-step record (as Simulator._record), index of T and alpha."""
+    vrs = [sim.vr[f] for f in STEP_FIELDS.values()] + [sim.vr[p] for p in PLUS]
+    keys = list(STEP_FIELDS)
+    return vrs, keys.index("T"), keys.index("alpha")
+
+
+def library(sim) -> Path:
+    """The shared library in the Simulator's extracted FMU."""
+    import fmpy
+    name = sim.md.coSimulation.modelIdentifier + fmpy.sharedLibraryExtension
+    return Path(sim._unzip) / "binaries" / fmpy.platform / name
+
+
+def _join(values) -> str:
+    return ",".join(repr(v) if isinstance(v, float) else str(v) for v in values)
+
+
+def run_loop(exe: Path, sim, steps: int, repeats: int, warmup: int, tol: float) -> dict:
+    """Run the C loop: `repeats` timed runs of `steps` heel strikes from the table's start
+    state, after one untimed run of `warmup`. Returns the program's JSON (CPU seconds per run
+    in "cpu", the RHS evaluations of the last run in "n_rhs", its first record in "first",
+    as (alpha, T) also in "first_alpha_T"; the command line in "argv")."""
+    vrs, i_T, i_alpha = record_layout(sim)
+    args = {"lib": library(sim), "guid": sim.md.guid, "steps": steps, "repeats": repeats,
+            "warmup": warmup, "tol": repr(float(tol)),
+            "first_comm_step": repr(FIRST_COMM_STEP), "comm_step_fraction": repr(COMM_STEP_FRACTION),
+            "min_comm_step": repr(MIN_COMM_STEP),
+            "vr_tol": sim.vr["tol"], "vr_u": _join([sim.vr["u1_ext"], sim.vr["u2_ext"]]),
+            "vr_x": _join(sim.vr[s] for s in STATES), "x": _join(default_state()),
+            "vr_count": sim.vr["step_count"], "vr_rhs": sim.vr.get("rhs_evaluations", -1),
+            "vr_rec": _join(vrs), "i_T": i_T}
+    argv = [str(exe), *(f"{k}={v}" for k, v in args.items())]
+    r = subprocess.run(argv, capture_output=True, text=True)
+    if r.returncode == 3:
+        raise FMUError(f"the FMU refused a call of the C loop: {r.stderr.strip()[-300:]}")
+    if r.returncode != 0:
+        raise RuntimeError(f"the C loop failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
+    out = json.loads(r.stdout)
+    out["first_alpha_T"] = (out["first"][i_alpha], out["first"][i_T])
+    out["argv"] = argv
+    return out

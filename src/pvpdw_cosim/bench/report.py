@@ -1,0 +1,159 @@
+"""The benchmark's output: the table, the notes, the accuracy check, the targets, the machine
+and the JSON form of all of it."""
+from __future__ import annotations
+
+import math
+import os
+import platform
+import shutil
+import subprocess
+from pathlib import Path
+
+from pvpdw_cosim.bench.core import Row
+
+
+def time_text(row: Row) -> str:
+    """The row's median as printed in the table."""
+    if row.seconds is None:
+        return "n/a"
+    if row.unit == "step":
+        return f"{row.seconds * 1e6:,.1f} us/step"
+    return f"{row.seconds:.3f} s"
+
+
+def _rhs_text(row: Row) -> str:
+    if not row.n_rhs:
+        return "n/a"
+    return f"{row.n_rhs:,.0f}" + ("/step" if row.unit == "step" else "")
+
+
+def _per_rhs_text(row: Row) -> str:
+    v = row.per_rhs
+    return "n/a" if v is None else f"{v * 1e9:,.0f} ns"
+
+
+def ratio(rows: dict[str, Row], a: str, b: str) -> float | None:
+    ra, rb = rows.get(a), rows.get(b)
+    if ra is None or rb is None or not ra.seconds or not rb.seconds:
+        return None
+    return ra.seconds / rb.seconds
+
+
+def _sweep(rows: dict[str, Row]) -> tuple[str, bool | None]:
+    s1, s2, s3 = rows.get("sweep-1p"), rows.get("sweep-2p"), rows.get("sweep-1p-1e-08")
+    best = min((r for r in (s1, s2) if r and r.seconds), key=lambda r: r.seconds, default=None)
+    text = " / ".join(f"{r.seconds:.2f} s ({r.key[6:]}" + (f", CPU {r.extra['cpu']:.2f} s" if "cpu" in r.extra else "")
+                      + ")" for r in (s1, s2, s3) if r and r.seconds)
+    return text or "n/a", None if best is None else best.seconds < 2.0
+
+
+def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None]]:
+    """(target, where it stands, passed) for the project's goals."""
+    out = []
+    r = rows.get("fmpy-sim")
+    out.append(("step through fmpy (Simulator) <= 0.1 ms CPU",
+                "n/a" if not r or r.seconds is None else f"{r.seconds * 1e3:.4f} ms",
+                None if not r or r.seconds is None else r.seconds <= 1e-4))
+    x = ratio(rows, "scipy-numpy", "fmpy-sim")
+    eq = acc.get("passed")
+    out.append((">= 150x faster than scipy solve_ivp + numpy at equal accuracy",
+                "n/a" if x is None else f"{x:.0f}x" + ("" if eq else " (accuracy check failed)"),
+                None if x is None else bool(x >= 150 and eq)))
+    o = ratio(rows, "fmpy-sim", "c-loop")
+    out.append(("Python overhead on top of the C loop <= 20 %",
+                "n/a" if o is None else f"Simulator +{(o - 1) * 100:.0f} %", None if o is None else o - 1 <= 0.2))
+    out.append(("R = 0.3 l_T sweep < 2 s (at the harness's default tol)", *_sweep(rows)))
+    c = rows.get("continuation")
+    cg = rows.get("continuation-cg")
+    out.append(("continuation, 80 points with multipliers < 5 s",
+                "n/a" if not c or c.seconds is None else f"{c.seconds:.2f} s (CPU {c.extra.get('cpu', math.nan):.2f} s)"
+                + ("" if not cg or cg.seconds is None else f"; codegen {cg.seconds:.2f} s"),
+                None if not c or c.seconds is None else c.seconds < 5.0))
+    return out
+
+
+def machine() -> dict[str, str]:
+    import casadi
+    import fmpy
+    import numpy as np
+    import scipy
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        cpu = platform.processor() or "unknown"
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    cc_version = (subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines() or ["?"])[0] \
+        if cc else "none"
+    try:
+        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        load = "n/a"
+    return {"nproc": str(os.cpu_count()), "cpu": cpu, "load average (1/5/15 min, at the end)": load,
+            "os": platform.platform(),
+            "python": platform.python_version(), "casadi": casadi.__version__,
+            "fmpy": fmpy.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "cc": cc_version}
+
+
+def format_table(rows: list[Row], markdown: bool = False) -> str:
+    by = {r.key: r for r in rows}
+    base = by.get("fmpy-sim")
+    head = ["row", "what", "median", "RHS evals", "per eval", "vs fmpy-sim"]
+    lines = []
+    for r in rows:
+        if r.unit == "step" and base is not None and base.seconds and r.seconds:
+            rel = f"{r.seconds / base.seconds:.3g}x"
+        else:
+            rel = ""
+        lines.append([r.key, r.label, time_text(r), _rhs_text(r), _per_rhs_text(r), rel])
+    if markdown:
+        out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        out += ["| " + " | ".join(line) + " |" for line in lines]
+        return "\n".join(out)
+    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(head)]
+
+    def fmt(cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+    return "\n".join([fmt(head), fmt(["-" * w for w in widths])] + [fmt(line) for line in lines])
+
+
+def text(rows: list[Row], acc: dict, info: dict, markdown: bool = False, quick: bool = False) -> str:
+    """The whole report as printed by `pvpdw bench`."""
+    by = {r.key: r for r in rows}
+    parts = ["quick sizes (a smoke test): the figures are not measurements and the targets are "
+             "not judged", ""] if quick else []
+    parts += [format_table(rows, markdown), ""]
+    parts.append("notes:")
+    parts += [f"  {r.key}: {r.note}" for r in rows if r.note]
+    parts.append("")
+    if "fmu_vs_scipy" in acc:
+        line = (f"accuracy check (first {acc['steps_compared']} steps, alpha and T): "
+                f"|scipy-numpy - FMU| = {acc['fmu_vs_scipy']:.1e} (limit 1e-6): "
+                + ("PASSED" if acc["passed"] else "FAILED"))
+        if "fmu_error" in acc:
+            line += (f"; errors against the FMU at tol 1e-12: FMU {acc['fmu_error']:.1e}, "
+                     f"scipy {acc['scipy_error']:.1e}")
+        parts.append(line)
+    else:
+        parts.append("accuracy check: not run")
+    parts.append("")
+    parts.append("targets:")
+    for what, where, ok in targets(by, acc):
+        mark = "n/a " if ok is None else "----" if quick else ("pass" if ok else "MISS")
+        parts.append(f"  [{mark}] {what}: {where}")
+    parts.append("")
+    parts.append("machine: " + ", ".join(f"{k} {v}" for k, v in info.items()))
+    return "\n".join(parts)
+
+
+def to_json(rows: list[Row], acc: dict, info: dict) -> dict:
+    by = {r.key: r for r in rows}
+    return {"rows": [{"key": r.key, "label": r.label, "seconds": r.seconds, "unit": r.unit,
+                      "n_rhs": r.n_rhs, "seconds_per_rhs": r.per_rhs, "repeats": r.repeats,
+                      "note": r.note, "extra": r.extra} for r in rows],
+            "accuracy": acc, "machine": info,
+            "targets": [{"target": t, "value": v, "passed": ok} for t, v, ok in targets(by, acc)]}

@@ -1,0 +1,210 @@
+"""The task rows: wall time of a whole job, with the process's CPU time and the work done.
+
+  sweep-1p        steady.sweep.run_sweep, the l_T sweep for R = 0.3 in this process, at the
+                  harness's default tolerance; sweep-1p-1e-08 the same at tol 1e-8
+  sweep-2p        the range split in two sweeps, steady.sweep.run_sweeps(jobs=2)
+  fixed-point     periodic.gait.solve_from_simulation(1), the 1-period gait from a cold guess
+  continuation    periodic.continuation.trace of the 1-period branch in l_T (-cg: codegen)
+
+A new row is a function `row(ctx) -> Row` here and one line in the registry
+(`pvpdw_cosim.bench.ALL_ROWS`, and the CLI's `ROWS`).
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+
+from pvpdw_cosim.bench.core import Context, Counting, Row, Sizes, median, wall_repeats
+from pvpdw_cosim.steady import sweep as steady_sweep
+
+R_SWEEP = 0.3   # the sweep's fixed R
+
+
+# ---------------------------------------------------------------------------- sweeps
+def _spec(s: Sizes, start: float, stop: float, tol: float | None = None) -> steady_sweep.SweepSpec:
+    kw = {} if tol is None else {"tol": tol}
+    return steady_sweep.SweepSpec("l_T", start, stop, s.lt_step, fixed={"R": R_SWEEP}, transient=s.transient,
+                                  record=s.recorded, **kw)
+
+
+def _summary(records: list[dict]) -> str:
+    walked = [r["value"] for r in records if not r["fell"]]
+    fall = next((r["value"] for r in records if r["fell"]), None)
+    return (f"{len(records)} values, walks {walked[0]:g} .. {walked[-1]:g}" if walked else
+            f"{len(records)} values") + (f", falls at {fall:g}" if fall is not None else "")
+
+
+def _transitions(records: list[dict]) -> list[tuple[float, str]]:
+    """(value, what starts there) along the sweep: period changes and the fall."""
+    out, last = [], None
+    for r in records:
+        what = "fell" if r["fell"] else str(r.get("period"))
+        if what != last:
+            out.append((r["value"], what))
+            last = what
+    return out
+
+
+def _sweep_work(sim, spec) -> dict:
+    """One run_sweep in this process, counting the FMU's RHS evaluations."""
+    with tempfile.TemporaryDirectory() as out, Counting(sim) as count:
+        t0, c0 = time.perf_counter(), time.process_time()
+        records = steady_sweep.run_sweep(spec, out, sim=sim)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"records": records, "wall": wall, "cpu": cpu, "rhs": count.n_rhs}
+
+
+def _sweep_one(ctx: Context, tol: float | None) -> Row:
+    """The sweep in this process; `tol` None: the harness's default tolerance."""
+    s, sim = ctx.sizes, ctx.sim
+    spec = _spec(s, s.lt_start, s.lt_stop, tol)
+    works = [_sweep_work(sim, spec) for _ in range(s.sweep_repeats)]
+    w = works[-1]
+    records = w["records"]
+    times, cpu = [x["wall"] for x in works], [x["cpu"] for x in works]
+    how = "steady.sweep.run_sweep"
+    if tol is None:
+        fell = [r["value"] for r in records if r["fell"]]
+        ctx.results["sweep_fall"] = fell[0] if fell else None
+        ctx.results["sweep_transitions"] = _transitions(records)
+        key, label = "sweep-1p", f"l_T sweep, R = {R_SWEEP:g}, 1 process"
+    else:
+        if "sweep_transitions" in ctx.results:
+            same = _transitions(records) == ctx.results["sweep_transitions"]
+            how += "; period changes " + ("the same as" if same else "DIFFER from") + " sweep-1p's"
+        key, label = f"sweep-1p-{tol:g}", f"l_T sweep, R = {R_SWEEP:g}, 1 process, tol {tol:g}"
+    return Row(key, label, median(times), "run", n_rhs=w["rhs"], repeats=times,
+               note=f"{how}; {_summary(records)}; ~{len(records) * (s.transient + s.recorded)} steps, "
+                    f"tol {spec.tol:g}; Simulator already open; CPU {median(cpu):.2f} s",
+               extra={"cpu": median(cpu), "tol": spec.tol})
+
+
+def sweep_1p(ctx: Context) -> Row:
+    return _sweep_one(ctx, None)
+
+
+def sweep_1p_1e8(ctx: Context) -> Row:
+    return _sweep_one(ctx, 1e-8)
+
+
+def sweep_2p(ctx: Context) -> Row:
+    """Two processes: the range split in two sweeps, the second from the table's start state."""
+    s = ctx.sizes
+    key, label = "sweep-2p", f"l_T sweep, R = {R_SWEEP:g}, 2 processes"
+    fall = ctx.results.get("sweep_fall")
+    end = fall if fall is not None else s.lt_stop
+    # split so both halves have about as many values
+    n_vals = int(round((end - s.lt_start) / s.lt_step)) + 1
+    mid = round(s.lt_start + ((n_vals - 1) // 2) * s.lt_step, 12)
+    second = round(mid + s.lt_step, 12)
+    if n_vals < 2 or s.lt_stop - second < s.lt_step * (1 - 1e-9):
+        return Row(key, label, None, "run", note="n/a: too few values to split")
+    specs = [_spec(s, s.lt_start, mid), _spec(s, second, s.lt_stop)]
+    times = []
+    for _ in range(s.sweep_repeats):
+        with tempfile.TemporaryDirectory() as out:
+            t0 = time.perf_counter()
+            recs = steady_sweep.run_sweeps(specs, out, jobs=2, progress=False, fmu_path=str(ctx.fmu_path))
+            times.append(time.perf_counter() - t0)
+    # the same work in this process, untimed, for the RHS count
+    halves = [_sweep_work(ctx.sim, spec) for spec in specs]
+    rhs = None if any(h["rhs"] is None for h in halves) else sum(h["rhs"] for h in halves)
+    records = recs[0] + recs[1]
+    return Row(key, label, median(times), "run", n_rhs=rhs, repeats=times,
+               note=f"steady.sweep.run_sweeps(jobs=2): {s.lt_start:g} .. {mid:g} and {second:g} .. "
+                    f"(2nd from the table's start state); {_summary(records)}; includes process start-up")
+
+
+# ---------------------------------------------------------------------------- periodic gaits
+class _CountOde:
+    """Counts the guess simulation's ode calls (periodic.model_functions.buffered_rhs)."""
+
+    def __enter__(self):
+        from pvpdw_cosim.periodic import model_functions
+        self._calls = model_functions.rhs_calls
+        self._start = self._calls()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.calls = self._calls() - self._start
+
+
+def _colloc_points(k: int = 1) -> int:
+    from pvpdw_cosim.periodic import gait
+    sch = gait.periodic_bvp(k).step.layout.scheme
+    return k * sch.elements * sch.degree
+
+
+def fixed_point(ctx: Context) -> Row:
+    """The 1-period gait from a cold guess (a short simulation) by collocation and Newton."""
+    from pvpdw_cosim.periodic import gait
+    t0 = time.perf_counter()
+    g = gait.solve_from_simulation(1)                   # first call: builds the BVP and its solver
+    first = time.perf_counter() - t0
+    times, cpu, g = wall_repeats(lambda: gait.solve_from_simulation(1), ctx.sizes.periodic_repeats)
+    with _CountOde() as c:                              # untimed: the guess simulation's RHS calls
+        g = gait.solve_from_simulation(1)
+    iters = int(g.info.get("iterations") or 0)
+    n_col = _colloc_points()
+    ref = ctx.results.get("fmu_ref")
+    err = f"; |alpha - FMU(1e-12)| = {abs(g.steps[0]['alpha'] - ref[0]):.1e}" if ref else ""
+    mult = ", ".join(f"{m.real:.3f}" for m in g.multipliers)
+    ctx.results["periodic_gait"] = g
+    return Row("fixed-point", "1-period gait, cold guess (BVP)", median(times), "run",
+               n_rhs=c.calls + iters * n_col, repeats=times,
+               note=f"periodic.gait.solve_from_simulation(1): guess by simulation ({c.calls} ode calls) + "
+                    f"{iters} Newton its x {n_col} colloc. pts; multipliers {mult}{err}; "
+                    f"first call {first:.2f} s (builds the solver); CPU of this process {median(cpu):.2f} s",
+               extra={"cpu": median(cpu)})
+
+
+def _continuation(ctx: Context, codegen: bool) -> Row:
+    from pvpdw_cosim.periodic import continuation as cont
+    from pvpdw_cosim.periodic import gait
+    key = "continuation" + ("-cg" if codegen else "")
+    label = f"1-period branch in l_T, {ctx.sizes.branch_points} points" + (" (codegen)" if codegen else "")
+    g = ctx.results.get("periodic_gait") or gait.solve_from_simulation(1)
+    settings = cont.Settings(max_points=ctx.sizes.branch_points, ds_max=0.0075)
+    t0 = time.perf_counter()
+    system = cont.branch_system("l_T", 1, codegen=codegen)   # built (and compiled) once per process
+    if codegen:
+        gait.solve_from_simulation(1, codegen=True)
+    build = time.perf_counter() - t0
+    iters = [0]
+    correct = system.correct
+
+    def counted_correct(*a, **kw):
+        z, it = correct(*a, **kw)
+        iters[0] += it
+        return z, it
+
+    def trace_once():
+        first = cont.first_point(system, g, -1.0)
+        br = cont.trace(system, g.p, first, (0.3, -0.3), settings)
+        # multipliers of every point (computed by trace's test functions; read them here)
+        mults = [pt.gait.multipliers for pt in br.points]
+        return br, mults
+
+    times, cpu, _ = wall_repeats(trace_once, ctx.sizes.periodic_repeats)
+    system.correct = counted_correct                     # untimed: the Newton iterations
+    try:
+        br, _ = trace_once()
+    finally:
+        del system.correct
+    n_col = _colloc_points()
+    pts = len(br.points)
+    bifs = ", ".join(f"{b.type} at {b.param:.4f}" for b in br.bifurcations) or "none"
+    return Row(key, label, median(times), "run", n_rhs=iters[0] * n_col + pts * n_col, repeats=times,
+               note=f"periodic.continuation.trace from Table I toward l_T = -0.3, ds_max 0.0075: {pts} points "
+                    f"to l_T = {br.points[-1].param:.3f} ({br.end}), {iters[0]} Newton its; "
+                    f"bifurcations: {bifs}; system built in {build:.2f} s (not timed); "
+                    f"CPU of this process {median(cpu):.2f} s",
+               extra={"cpu": median(cpu)})
+
+
+def continuation(ctx: Context) -> Row:
+    return _continuation(ctx, codegen=False)
+
+
+def continuation_cg(ctx: Context) -> Row:
+    return _continuation(ctx, codegen=True)
