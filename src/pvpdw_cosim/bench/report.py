@@ -39,6 +39,23 @@ def ratio(rows: dict[str, Row], a: str, b: str) -> float | None:
     return ra.seconds / rb.seconds
 
 
+def _pct(x: float) -> str:
+    return f"{x * 100:+.0f} %"
+
+
+def _overhead(rows: dict[str, Row]) -> tuple[str, bool | None]:
+    """The Simulator's overhead on the C loop, from the medians of interleaved repeats."""
+    r = rows.get("fmpy-sim")
+    m = r.extra.get("vs_c_loop") if r else None
+    if not m:
+        return "n/a (needs fmpy-sim and c-loop in one run: their repeats are interleaved)", None
+    rounds = m["rounds"]
+    text = f"Simulator {_pct(m['overhead'])} (medians of {len(rounds)} interleaved repeats"
+    if len(rounds) > 1:
+        text += f"; per repeat {_pct(min(rounds))} .. {_pct(max(rounds))}"
+    return text + ")", m["overhead"] <= 0.2
+
+
 def _sweep(rows: dict[str, Row]) -> tuple[str, bool | None]:
     s1, s2, s3 = rows.get("sweep-1p"), rows.get("sweep-2p"), rows.get("sweep-1p-1e-08")
     best = min((r for r in (s1, s2) if r and r.seconds), key=lambda r: r.seconds, default=None)
@@ -59,9 +76,7 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
     out.append((">= 150x faster than scipy solve_ivp + numpy at equal accuracy",
                 "n/a" if x is None else f"{x:.0f}x" + ("" if eq else " (accuracy check failed)"),
                 None if x is None else bool(x >= 150 and eq)))
-    o = ratio(rows, "fmpy-sim", "c-loop")
-    out.append(("Python overhead on top of the C loop <= 20 %",
-                "n/a" if o is None else f"Simulator +{(o - 1) * 100:.0f} %", None if o is None else o - 1 <= 0.2))
+    out.append(("Python overhead on top of the C loop <= 20 %", *_overhead(rows)))
     out.append(("R = 0.3 l_T sweep < 2 s (at the harness's default tol)", *_sweep(rows)))
     c = rows.get("continuation")
     cg = rows.get("continuation-cg")

@@ -8,6 +8,10 @@
                 Function.buffer()
   cvodes(-adams) casadi.integrator("cvodes") over one stance phase of fixed duration T
 
+When fmpy-sim and c-loop run together their repeats are interleaved (one of each per round,
+the order alternating), so a change of the machine's load hits both alike; the Python
+overhead (a target) is the ratio of their medians, with the per-round ratios as its spread.
+
 The accuracy check: alpha and T of the first steps, FMU against scipy-numpy, both against the
 FMU at tolerance 1e-12.
 """
@@ -78,6 +82,38 @@ def _c_runs(ctx: Context, repeats: int) -> dict:
     return out
 
 
+def _fmu_rounds(ctx: Context) -> dict:
+    """CPU seconds per step of fmpy-sim and c-loop (the ones in this run), measured once.
+
+    Both: `repeats` rounds, each one Simulator run and one C run (after its own warm-up run),
+    in alternating order. One alone: its repeats in a row."""
+    if "fmu_rounds" in ctx.results:
+        return ctx.results["fmu_rounds"]
+    s, n = ctx.sizes, ctx.sizes.fmu_steps
+    want_sim, want_c = SIM[0] in ctx.keys, C_LOOP[0] in ctx.keys
+    sim_t: list[float] = []
+    c_t: list[float] = []
+    c_out: dict = {}
+    if want_sim:
+        ctx.sim.run_steps(s.warmup_steps, tol=TOL)
+    if want_sim and want_c:
+        for r in range(s.repeats):
+            for who in (("sim", "c") if r % 2 == 0 else ("c", "sim")):
+                if who == "sim":
+                    sim_t.append(_sim_once(ctx) / n)
+                else:
+                    c_out = _c_runs(ctx, 1)
+                    c_t.append(c_out["cpu"][0] / n)
+    elif want_sim:
+        sim_t = [_sim_once(ctx) / n for _ in range(s.repeats)]
+    elif want_c:
+        c_out = _c_runs(ctx, s.repeats)
+        c_t = [t / n for t in c_out["cpu"]]
+    out = {"sim": sim_t, "c": c_t, "c_out": c_out, "interleaved": want_sim and want_c}
+    ctx.results["fmu_rounds"] = out
+    return out
+
+
 def _spread(times: list[float]) -> str:
     if len(times) < 2:
         return "1 repeat"
@@ -86,14 +122,18 @@ def _spread(times: list[float]) -> str:
 
 def fmpy_sim(ctx: Context) -> Row:
     """Simulator.run_steps(n, tol=1e-8) from the table's start state: CPU time per step."""
-    s, n = ctx.sizes, ctx.sizes.fmu_steps
-    ctx.sim.run_steps(s.warmup_steps, tol=TOL)
-    times = [_sim_once(ctx) / n for _ in range(s.repeats)]
+    m = _fmu_rounds(ctx)
+    n = ctx.sizes.fmu_steps
     with Counting(ctx.sim) as count:                # untimed: the RHS evaluations of a run
         ctx.sim.run_steps(n, tol=TOL)
-    return Row(*SIM, median(times), "step", n_rhs=None if count.n_rhs is None else count.n_rhs / n,
-               repeats=times,
-               note=f"{n} steps/repeat, {_spread(times)}; comm. step {COMM_STEP_FRACTION} T "
+    extra = {}
+    how = "interleaved with c-loop" if m["interleaved"] else "alone"
+    if m["interleaved"]:
+        ratios = [a / b - 1 for a, b in zip(m["sim"], m["c"])]
+        extra["vs_c_loop"] = {"overhead": median(m["sim"]) / median(m["c"]) - 1, "rounds": ratios}
+    return Row(*SIM, median(m["sim"]), "step", n_rhs=None if count.n_rhs is None else count.n_rhs / n,
+               repeats=m["sim"], extra=extra,
+               note=f"{n} steps/repeat, {_spread(m['sim'])} ({how}); comm. step {COMM_STEP_FRACTION} T "
                     "(the Simulator's rule)")
 
 
@@ -101,13 +141,13 @@ def c_loop(ctx: Context) -> Row:
     """The Simulator's FMI calls in C on the same binary: CPU time per step."""
     if ctx.driver is None:
         return not_available(*C_LOOP, "step", "the C loop was not built")
-    n = ctx.sizes.fmu_steps
-    out = _c_runs(ctx, ctx.sizes.repeats)
-    times = [t / n for t in out["cpu"]]
+    m = _fmu_rounds(ctx)
+    n, out = ctx.sizes.fmu_steps, m["c_out"]
     ctx.results["c_first"] = out["first_alpha_T"]
-    return Row(*C_LOOP, median(times), "step", n_rhs=None if out["n_rhs"] < 0 else out["n_rhs"] / n,
-               repeats=times, extra={"command": out["argv"]},   # to profile it (benchmarks/README.md)
-               note=f"{n} steps/repeat, {_spread(times)}; clock_gettime CPU; "
+    how = "interleaved with fmpy-sim, one process each" if m["interleaved"] else "one process"
+    return Row(*C_LOOP, median(m["c"]), "step", n_rhs=None if out["n_rhs"] < 0 else out["n_rhs"] / n,
+               repeats=m["c"], extra={"command": out["argv"]},   # to profile it (benchmarks/README.md)
+               note=f"{n} steps/repeat, {_spread(m['c'])} ({how}); clock_gettime CPU; "
                     f"{out['do_steps'] / n:.2f} doStep/step, {out['redo']} redone")
 
 
