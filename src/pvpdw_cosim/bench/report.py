@@ -57,11 +57,24 @@ def _overhead(rows: dict[str, Row]) -> tuple[str, bool | None]:
 
 
 def _sweep(rows: dict[str, Row]) -> tuple[str, bool | None]:
-    s1, s2, s3 = rows.get("sweep-1p"), rows.get("sweep-2p"), rows.get("sweep-1p-1e-08")
-    best = min((r for r in (s1, s2) if r and r.seconds), key=lambda r: r.seconds, default=None)
-    text = " / ".join(f"{r.seconds:.2f} s ({r.key[6:]}" + (f", CPU {r.extra['cpu']:.2f} s" if "cpu" in r.extra else "")
-                      + ")" for r in (s1, s2, s3) if r and r.seconds)
-    return text or "n/a", None if best is None else best.seconds < 2.0
+    """sweep-1p judged; the 1e-8 and the split sweeps shown beside it."""
+    parts = []
+    for key in ("sweep-1p", "sweep-1p-1e-08", "sweep-2p"):
+        r = rows.get(key)
+        if not r or r.seconds is None:
+            continue
+        text = f"{key} {r.seconds:.2f} s"
+        if "cpu" in r.extra:
+            text += f" (CPU {r.extra['cpu']:.2f} s)"
+        if r.extra.get("rhs_per_step"):
+            text += f", {r.extra['rhs_per_step']:,.0f} RHS evals/step"
+        if key == "sweep-2p":
+            text += " (two half-range sweeps: other work, not judged)"
+        elif "tol" in r.extra:
+            text += f" at tol {r.extra['tol']:g}"
+        parts.append(text)
+    r = rows.get("sweep-1p")
+    return "; ".join(parts) or "n/a", None if not r or r.seconds is None else r.seconds < 2.0
 
 
 def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None]]:
@@ -77,7 +90,7 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
                 "n/a" if x is None else f"{x:.0f}x" + ("" if eq else " (accuracy check failed)"),
                 None if x is None else bool(x >= 150 and eq)))
     out.append(("Python overhead on top of the C loop <= 20 %", *_overhead(rows)))
-    out.append(("R = 0.3 l_T sweep < 2 s (at the harness's default tol)", *_sweep(rows)))
+    out.append(("R = 0.3 l_T sweep < 2 s (one sweep, the harness's default tol)", *_sweep(rows)))
     c = rows.get("continuation")
     cg = rows.get("continuation-cg")
     out.append(("continuation, 80 points with multipliers < 5 s",

@@ -2,9 +2,14 @@
 
   sweep-1p        steady.sweep.run_sweep, the l_T sweep for R = 0.3 in this process, at the
                   harness's default tolerance; sweep-1p-1e-08 the same at tol 1e-8
-  sweep-2p        the range split in two sweeps, steady.sweep.run_sweeps(jobs=2)
+  sweep-2p        two sweeps over the two halves of that range, one process each
+                  (steady.sweep.run_sweeps(jobs=2)): not the same work as sweep-1p
   fixed-point     periodic.gait.solve_from_simulation(1), the 1-period gait from a cold guess
   continuation    periodic.continuation.trace of the 1-period branch in l_T (-cg: codegen)
+
+Every simulated step is counted (steady.sweep's own `n_steps` per value leaves out the steps
+the first value spends walking there from Table I), so the sweeps' evaluations per step are
+the FMU's RHS evaluations over all the steps.
 
 A new row is a function `row(ctx) -> Row` here and one line in the registry
 (`pvpdw_cosim.bench.ALL_ROWS`, and the CLI's `ROWS`).
@@ -46,12 +51,40 @@ def _transitions(records: list[dict]) -> list[tuple[float, str]]:
 
 
 def _sweep_work(sim, spec) -> dict:
-    """One run_sweep in this process, counting the FMU's RHS evaluations."""
+    """One run_sweep in this process, counting every simulated step and RHS evaluation, and
+    those of the first value (which may walk there from Table I) apart."""
+    first: dict = {}
     with tempfile.TemporaryDirectory() as out, Counting(sim) as count:
+        def report(done, n, rec):
+            if done == 1:
+                first.update(steps=count.steps, rhs=count.rhs)
         t0, c0 = time.perf_counter(), time.process_time()
-        records = steady_sweep.run_sweep(spec, out, sim=sim)
+        records = steady_sweep.run_sweep(spec, out, sim=sim, report=report)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return {"records": records, "wall": wall, "cpu": cpu, "rhs": count.n_rhs}
+    own = records[0]["n_steps"] if records else 0    # the first value's own transient + record
+    return {"records": records, "wall": wall, "cpu": cpu, "steps": count.steps, "rhs": count.n_rhs,
+            "approach_steps": first.get("steps", 0) - own,
+            "first_rhs": first.get("rhs") if count.available else None,
+            "recorded_steps": sum(r["n_steps"] for r in records)}
+
+
+def _work_text(w: dict, first: str = "the first value") -> str:
+    """Steps, evaluations per step, and the share of the walk from Table I to `first`."""
+    steps, rhs, appr = w["steps"], w["rhs"], w["approach_steps"]
+    text = f"{steps:,} steps simulated"
+    if rhs:
+        text += f", {rhs / steps:,.0f} RHS evals/step"
+    if appr:
+        text += (f"; {appr:,} of them ({appr / steps * 100:.0f} %) walk from Table I to {first} "
+                 f"(not in the records' n_steps)")
+        if rhs and w["first_rhs"]:
+            text += f"; the first value takes {w['first_rhs'] / rhs * 100:.0f} % of the RHS evals"
+    return text
+
+
+def _work_extra(w: dict) -> dict:
+    return {"steps": w["steps"], "approach_steps": w["approach_steps"], "recorded_steps": w["recorded_steps"],
+            "rhs_per_step": w["rhs"] / w["steps"] if w["rhs"] and w["steps"] else None}
 
 
 def _sweep_one(ctx: Context, tol: float | None) -> Row:
@@ -67,6 +100,7 @@ def _sweep_one(ctx: Context, tol: float | None) -> Row:
         fell = [r["value"] for r in records if r["fell"]]
         ctx.results["sweep_fall"] = fell[0] if fell else None
         ctx.results["sweep_transitions"] = _transitions(records)
+        ctx.results["sweep_steps"] = w["steps"]
         key, label = "sweep-1p", f"l_T sweep, R = {R_SWEEP:g}, 1 process"
     else:
         if "sweep_transitions" in ctx.results:
@@ -74,9 +108,9 @@ def _sweep_one(ctx: Context, tol: float | None) -> Row:
             how += "; period changes " + ("the same as" if same else "DIFFER from") + " sweep-1p's"
         key, label = f"sweep-1p-{tol:g}", f"l_T sweep, R = {R_SWEEP:g}, 1 process, tol {tol:g}"
     return Row(key, label, median(times), "run", n_rhs=w["rhs"], repeats=times,
-               note=f"{how}; {_summary(records)}; ~{len(records) * (s.transient + s.recorded)} steps, "
-                    f"tol {spec.tol:g}; Simulator already open; CPU {median(cpu):.2f} s",
-               extra={"cpu": median(cpu), "tol": spec.tol})
+               note=f"{how}; {_summary(records)}; {_work_text(w)}; tol {spec.tol:g}; "
+                    f"Simulator already open; CPU {median(cpu):.2f} s",
+               extra={"cpu": median(cpu), "tol": spec.tol, **_work_extra(w)})
 
 
 def sweep_1p(ctx: Context) -> Row:
@@ -88,9 +122,11 @@ def sweep_1p_1e8(ctx: Context) -> Row:
 
 
 def sweep_2p(ctx: Context) -> Row:
-    """Two processes: the range split in two sweeps, the second from the table's start state."""
+    """Two sweeps, the range split in two, one process each; the second half starts from the
+    table's start state (walking there from Table I when that falls), not from the first
+    half's last state: other work than sweep-1p, and possibly other gaits."""
     s = ctx.sizes
-    key, label = "sweep-2p", f"l_T sweep, R = {R_SWEEP:g}, 2 processes"
+    key, label = "sweep-2p", f"l_T sweep split in two sweeps, R = {R_SWEEP:g}, 2 processes"
     fall = ctx.results.get("sweep_fall")
     end = fall if fall is not None else s.lt_stop
     # split so both halves have about as many values
@@ -106,13 +142,23 @@ def sweep_2p(ctx: Context) -> Row:
             t0 = time.perf_counter()
             recs = steady_sweep.run_sweeps(specs, out, jobs=2, progress=False, fmu_path=str(ctx.fmu_path))
             times.append(time.perf_counter() - t0)
-    # the same work in this process, untimed, for the RHS count
+    # the same work in this process, untimed, for the counts
     halves = [_sweep_work(ctx.sim, spec) for spec in specs]
-    rhs = None if any(h["rhs"] is None for h in halves) else sum(h["rhs"] for h in halves)
+    w = {k: sum(h[k] for h in halves) if all(h[k] is not None for h in halves) else None
+         for k in ("steps", "rhs", "approach_steps", "recorded_steps")}
+    w["first_rhs"] = None
     records = recs[0] + recs[1]
-    return Row(key, label, median(times), "run", n_rhs=rhs, repeats=times,
-               note=f"steady.sweep.run_sweeps(jobs=2): {s.lt_start:g} .. {mid:g} and {second:g} .. "
-                    f"(2nd from the table's start state); {_summary(records)}; includes process start-up")
+    note = (f"steady.sweep.run_sweeps(jobs=2) on two sweeps, {s.lt_start:g} .. {mid:g} and {second:g} .. "
+            f"(run_sweeps gives each sweep a process; it never splits one); the second starts from the "
+            f"table's start state, not from the first's last state; {_summary(records)}; "
+            + _work_text(w, "the first value of each"))
+    if "sweep_steps" in ctx.results:
+        note += f" (sweep-1p: {ctx.results['sweep_steps']:,})"
+    if "sweep_transitions" in ctx.results:
+        same = _transitions(records) == ctx.results["sweep_transitions"]
+        note += "; period changes " + ("the same as" if same else "DIFFER from") + " sweep-1p's"
+    return Row(key, label, median(times), "run", n_rhs=w["rhs"], repeats=times,
+               note=note + "; includes process start-up", extra=_work_extra(w))
 
 
 # ---------------------------------------------------------------------------- periodic gaits
