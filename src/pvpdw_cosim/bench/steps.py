@@ -143,12 +143,14 @@ def c_loop(ctx: Context) -> Row:
         return not_available(*C_LOOP, "step", "the C loop was not built")
     m = _fmu_rounds(ctx)
     n, out = ctx.sizes.fmu_steps, m["c_out"]
-    ctx.results["c_first"] = out["first_alpha_T"]
+    # the same calls on the same binary give the same numbers
+    diff = max(abs(a - b) for a, b in zip(out["first_alpha_T"], ctx.results["fmu_run"][0]))
+    same = "the same as the Simulator's" if diff == 0 else f"{diff:.1e} from the Simulator's"
     how = "interleaved with fmpy-sim, one process each" if m["interleaved"] else "one process"
     return Row(*C_LOOP, median(m["c"]), "step", n_rhs=None if out["n_rhs"] < 0 else out["n_rhs"] / n,
                repeats=m["c"], extra={"command": out["argv"]},   # to profile it (benchmarks/README.md)
                note=f"{n} steps/repeat, {_spread(m['c'])} ({how}); clock_gettime CPU; "
-                    f"{out['do_steps'] / n:.2f} doStep/step, {out['redo']} redone")
+                    f"{out['do_steps'] / n:.2f} doStep/step, {out['redo']} redone; first step's alpha, T {same}")
 
 
 # ---------------------------------------------------------------------------- scipy, CVODES
