@@ -9,6 +9,7 @@ changes no global state and works on a machine without a display.
     paper.py        the paper's Figs. 4-9 (runs the sweeps it needs)
     animate.py      a GIF of the biped walking
     bifurcation.py  branches of periodic gaits over a simulation sweep
+    curves.py       bifurcation curves in a parameter plane (and over an atlas)
 """
 from __future__ import annotations
 
