@@ -83,6 +83,8 @@ KINDS = ("pd", "fold", "validity")
 DEFAULT_SCHEME = Scheme()
 SIGMA = {"pd": -1.0, "fold": 1.0}            # the critical multiplier of each kind
 NOT_TRACEABLE = ("early_strike", "fall")    # on/off margins: located, never traced
+VANISH = 1e-6       # margins this small at a located loss of validity vanish with it
+OPEN_BOUND = 1e-9   # how far inside an open bound of the table (R > 0) a curve stops
 STALL, STALL_POINTS = 1e-5, 10   # both parameters move less than STALL over so many points
 KIND_NAMES = {"pd": "period doubling", "fold": "fold", "validity": "loss of validity"}
 
@@ -429,6 +431,18 @@ def locate(system: CurveSystem, pb: np.ndarray, a: CurvePoint, b: CurvePoint, fn
     return min((lo[2], hi[2], best), key=lambda pt: abs(fn(pt)))
 
 
+def _invalid_detail(pt: CurvePoint, margin: str) -> str:
+    """What stops being physical at pt: the margin, and any other vanishing with it."""
+    if margin in NOT_TRACEABLE:
+        return {"early_strike": "the swing foot grazes the ground before the strike",
+                "fall": "the biped falls during the step"}[margin]
+    zero = [margin] + [m for m, v in pt.gait.margins.items() if m != margin and abs(v) < VANISH]
+    what = f"{', '.join(zero)} reach{'es' if len(zero) == 1 else ''} zero"
+    if min(abs(a) for a in pt.gait.alphas) < VANISH:
+        what += " with a step's length (alpha -> 0)"
+    return what + ": the gait stops being physical"
+
+
 def _events_between(system: CurveSystem, pb: np.ndarray, a: CurvePoint, b: CurvePoint,
                     tol: float) -> tuple[list[CurveEvent], str]:
     """Located events between a and b in arclength order; if the curve ends at one (the
@@ -446,11 +460,7 @@ def _events_between(system: CurveSystem, pb: np.ndarray, a: CurvePoint, b: Curve
         discrete = key in ("margin:early_strike", "margin:fall")
         pt = locate(system, pb, a, b, fn, tol, discrete)
         if key.startswith("margin:"):
-            m = key.split(":", 1)[1]
-            found.append(CurveEvent("invalid", pt, f"{m} reaches zero: the gait stops being physical"
-                                    if m not in NOT_TRACEABLE else
-                                    {"early_strike": "the swing foot grazes the ground before the strike",
-                                     "fall": "the biped falls during the step"}[m]))
+            found.append(CurveEvent("invalid", pt, _invalid_detail(pt, key.split(":", 1)[1])))
         elif key.startswith("turn:"):
             name = system.names[int(key[-1])]
             found.append(CurveEvent("turning_point", pt, f"turning point in {name}"))
@@ -501,15 +511,21 @@ def _half_curve(system: CurveSystem, pb: np.ndarray, first: CurvePoint,
             end = f"stopped after {settings.max_points} points (max_points)"
             break
         z, iters = system.correct(cur.z + ds * cur.tangent, cur.tangent, pb)
-        nxt = None
-        if z is not None and _in_model_range(system, pb, z):
-            nxt = system.point(z, pb, cur.tangent, iters)
-            if float(np.sum(system.weights * nxt.tangent * cur.tangent)) < settings.min_cos:
+        nxt, outside, beyond = None, False, None
+        if z is not None:
+            beyond = _outside(system, z, ranges)
+            outside = beyond is None and not _in_model_range(system, pb, z)
+            if beyond is not None:   # the end of a range lies between cur and z
+                nxt = _on_bound(system, pb, cur, z, *beyond)
+            elif not outside:
+                nxt = system.point(z, pb, cur.tangent, iters)
+            if nxt is not None and _cos(system, nxt, cur) < settings.min_cos:
                 nxt = None
         if nxt is None:
             ds /= 2
             if ds < settings.ds_min:
-                end = "continuation cannot go on (step size underflow)"
+                end = ("the curve leaves the model's valid parameters" if outside
+                       else "continuation cannot go on (step size underflow)")
             continue
         if (system.margin is None or system.margin[0] != "strike_rate") and \
                 max(np.linalg.norm(s.A, 2) for s in nxt.gait.sensitivities) > settings.max_step_gain:
@@ -523,11 +539,8 @@ def _half_curve(system: CurveSystem, pb: np.ndarray, first: CurvePoint,
             points.append(nxt)
             end = f"the {system.k}-period gait becomes a {minimal_period(nxt.gait, 1e-5)}-period one"
             break
-        beyond = _outside(system, nxt.z, ranges)
         if beyond is not None:
-            i, bound = beyond
-            nxt = _on_bound(system, pb, cur, nxt, i, bound, settings)
-            end = f"reached {system.names[i]} = {bound:g} (end of its range)"
+            end = f"reached {system.names[beyond[0]]} = {beyond[1]:g} (end of its range)"
             if system.norm(nxt.z - cur.z) < 1e-12:   # cur is on the bound already
                 break
         found, stop = _events_between(system, pb, cur, nxt, settings.tol)
@@ -553,19 +566,19 @@ def _half_curve(system: CurveSystem, pb: np.ndarray, first: CurvePoint,
     return points, events, end
 
 
-def _on_bound(system: CurveSystem, pb: np.ndarray, cur: CurvePoint, nxt: CurvePoint, i: int,
-              bound: float, settings: CurveSettings) -> CurvePoint:
-    """The point between cur and nxt where parameter i equals `bound`: one Newton solve with
-    the arclength row replaced by lam_i = bound (locate as the fallback)."""
+def _on_bound(system: CurveSystem, pb: np.ndarray, cur: CurvePoint, z: np.ndarray, i: int,
+              bound: float) -> CurvePoint | None:
+    """The point between cur and z where parameter i equals `bound`: one Newton solve with
+    the arclength row replaced by lam_i = bound, from the linear interpolation."""
     j = system.size - 2 + i
-    z_pred = cur.z + (bound - cur.z[j]) / (nxt.z[j] - cur.z[j]) * (nxt.z - cur.z)
+    z_pred = cur.z + (bound - cur.z[j]) / (z[j] - cur.z[j]) * (z - cur.z)
     z_pred[j] = bound
     e = np.zeros(system.size)
     e[j] = 1.0
-    z, iters = system.correct(z_pred, e, pb)
-    if z is not None:
-        return system.point(z, pb, cur.tangent, iters)
-    return locate(system, pb, cur, nxt, lambda pt: pt.z[j] - bound, settings.tol * 1e-3)
+    zb, iters = system.correct(z_pred, e, pb)
+    if zb is None or not _in_model_range(system, pb, zb):
+        return None
+    return system.point(zb, pb, cur.tangent, iters)
 
 
 def _in_model_range(system: CurveSystem, pb: np.ndarray, z: np.ndarray) -> bool:
@@ -579,14 +592,18 @@ def _in_model_range(system: CurveSystem, pb: np.ndarray, z: np.ndarray) -> bool:
     return p["R"] < p["a"] + p["b"]
 
 
+def _cos(system: CurveSystem, a: CurvePoint, b: CurvePoint) -> float:
+    """Cosine between the unit tangents at a and b (weighted inner product)."""
+    return float(np.sum(system.weights * a.tangent * b.tangent))
+
+
 def _moved(a: CurvePoint, b: CurvePoint) -> float:
     """How far apart a and b are in the parameters (max norm)."""
     return max(abs(x - y) for x, y in zip(a.lams, b.lams, strict=True))
 
 
 def _closes(system: CurveSystem, start: CurvePoint, pt: CurvePoint, ds: float) -> bool:
-    return system.norm(pt.z - start.z) < 0.5 * ds and float(
-        np.sum(system.weights * pt.tangent * start.tangent)) > 0.9
+    return system.norm(pt.z - start.z) < 0.5 * ds and _cos(system, pt, start) > 0.9
 
 
 # ---------------------------------------------------------------------------- the start
@@ -760,8 +777,9 @@ def _ranges(names: tuple[str, str], given: Mapping[str, tuple[float, float]],
     out = []
     for n in names:
         var = parameters.variable(n)
-        lo = -np.inf if var.min is None else float(var.min)
-        hi = np.inf if var.max is None else float(var.max)
+        # an open bound is not a parameter value: stop just inside it
+        lo = -np.inf if var.min is None else float(var.min) + (OPEN_BOUND if var.min_exclusive else 0.0)
+        hi = np.inf if var.max is None else float(var.max) - (OPEN_BOUND if var.max_exclusive else 0.0)
         if n in given:
             a, b = (float(x) for x in given[n])
             if not a < b:
