@@ -638,10 +638,19 @@ def start_point(kind: str, names: tuple[str, str], start: Mapping[str, float], *
     pb = parameters.vector(base)
     v1 = float(start[n1])
     where = f"{n1} = {v1:g}, {n2} = {float(start[n2]):g}"
-    try:
-        gait = solve_periodic_gait(period, base, scheme=scheme, codegen=codegen)
-    except GaitNotFound as err:
-        raise GaitNotFound(f"no {period}-period gait at {where}: {err}") from None
+    gait = None
+    # solve_periodic_gait carries the table's gait to the overrides one at a time, in order;
+    # where one order leaves the gait's existence region on the way, the other may not
+    for order in (base, {**dict(fixed or {}), n2: base[n2], n1: base[n1]}):
+        try:
+            gait = solve_periodic_gait(period, order, scheme=scheme, codegen=codegen)
+            break
+        except GaitNotFound as err:
+            error = err
+    if gait is None:
+        hint = (f" (an unstable {period}-period gait is found from a start where it is stable, "
+                f"with a wider bracket)" if period > 1 else "")
+        raise GaitNotFound(f"no {period}-period gait at {where}{hint}: {error}")
     system = branch_system(n1, period, scheme, codegen)
     var = parameters.variable(n1)
     lo = v1 - settings.bracket if var.min is None else max(v1 - settings.bracket, var.min)
@@ -666,6 +675,10 @@ def start_point(kind: str, names: tuple[str, str], start: Mapping[str, float], *
         return bif, None
     name = bif.detail
     steps = bif.point.gait.steps
+    if min(abs(s["alpha"]) for s in steps) < VANISH:
+        raise GaitNotFound(f"{name} reaches zero at {n1} = {bif.param:.8g} because the gait's step "
+                           f"length shrinks to zero there (alpha -> 0, every margin vanishes with it): "
+                           f"the end of the gait family, not a validity boundary to trace")
     return bif, (name, int(np.argmin([s[name] for s in steps])))
 
 

@@ -21,8 +21,13 @@ EVENT_STYLE = {"turning_point": ("^", "0.2"), "invalid": ("x", "black"), "fold-f
                "R1": ("D", "magenta"), "R2": ("D", "purple"), "flip-NS": ("*", "magenta"),
                "fold-NS": ("*", "magenta"), "PD": ("o", "red"), "fold": ("s", "black"),
                "NS": ("*", "magenta")}
+EVENT_NAMES = {"turning_point": "turning point", "invalid": "gait stops being physical",
+               "R2": "1:2 resonance", "R1": "1:1 resonance", "fold-flip": "fold-flip",
+               "flip-NS": "flip-Neimark-Sacker", "fold-NS": "fold-Neimark-Sacker",
+               "PD": "meets a doubling", "fold": "meets a fold", "NS": "Neimark-Sacker"}
 KIND_COLORS = {("pd", 1): "red", ("pd", 2): "darkorange", ("pd", 4): "gold", ("fold", 1): "black",
-               ("validity", 1): "royalblue", ("validity", 2): "navy"}
+               ("fold", 2): "dimgray", ("validity", 1): "royalblue", ("validity", 2): "navy",
+               ("validity", 4): "teal"}
 REQUIRED = ("kind", "params", "period", "points", "events")
 
 
@@ -71,9 +76,10 @@ def draw_curves(ax, files: Sequence[str | Path | Mapping], x_name: str, y_name: 
     heat map of the same plane); returns the legend handles, one per curve.
 
     Each file's two parameters must be x_name and y_name (in either order): DataError
-    otherwise. Events other than start and end are marked.
+    otherwise. Events other than start and end are marked (each type labelled once, so
+    that ax.legend() explains them).
     """
-    handles = []
+    handles, labelled = [], set()
     for src in files:
         data = load_curve(src)
         if set(data["params"]) != {x_name, y_name}:
@@ -99,7 +105,9 @@ def draw_curves(ax, files: Sequence[str | Path | Mapping], x_name: str, y_name: 
                 if ev["type"] in ("start", "end"):
                     continue
                 marker, ec = EVENT_STYLE.get(ev["type"], ("+", "gray"))
-                ax.plot(ev[x_name], ev[y_name], marker, color=ec, mfc="none", ms=8, mew=1.5)
+                name = None if ev["type"] in labelled else EVENT_NAMES.get(ev["type"], ev["type"])
+                labelled.add(ev["type"])
+                ax.plot(ev[x_name], ev[y_name], marker, color=ec, mfc="none", ms=8, mew=1.5, label=name)
     return handles
 
 
@@ -116,13 +124,6 @@ def curve_figure(source: str | Path | Mapping, path: str | Path) -> Path:
     n1, n2 = data["params"]
     fig, (ax, bx) = subplots(1, 2, figsize=(11, 4.6))
     draw_curves(ax, [data], n1, n2)
-    seen = set()
-    for ev in data["events"]:
-        if ev["type"] in ("start", "end") or ev["type"] in seen:
-            continue
-        seen.add(ev["type"])
-        marker, ec = EVENT_STYLE.get(ev["type"], ("+", "gray"))
-        ax.plot([], [], marker, color=ec, mfc="none", ms=8, mew=1.5, label=ev["type"].replace("_", " "))
     start = next((e for e in data["events"] if e["type"] == "start"), None)
     if start is not None:
         ax.plot(start[n1], start[n2], "o", color="green", ms=5, label="start")
