@@ -130,6 +130,32 @@ def test_two_period_doubling_curve():
         assert gait.minimal_period(pt.gait) == 2 and abs(pt.critical + 1) < 1e-8
 
 
+def test_events_along_the_doubling_curve():
+    """Up from R = 0.3 (coarse scheme) the 1 -> 2 curve turns in R, meets a second multiplier
+    at -1 and ends where the gait shrinks to a zero step; each event is where its test
+    function vanishes, checked on the located point."""
+    c = curves.trace_curve("pd", ("l_T", "R"), {"l_T": 0.19, "R": 0.3}, scheme=COARSE,
+                           directions=(1.0,), ranges={"R": (0.3, 0.7)},
+                           settings=curves.CurveSettings(ds_max=0.08))
+    kinds = [e.type for e in c.events]
+    assert kinds[0] == "start" and kinds[-2:] == ["invalid", "end"]
+    turns = [e for e in c.events if e.type == "turning_point" and e.detail.endswith("in R")]
+    assert turns
+    top = turns[0].point
+    assert abs(top.tangent[-1]) < 1e-8 * abs(top.tangent[-2])
+    assert top.lams[1] == pytest.approx(max(p.lams[1] for p in c.points), abs=1e-10)
+    (r2,) = [e.point for e in c.events if e.type == "R2"]
+    assert np.min(np.abs(r2.others + 1.0)) < 1e-4 and abs(r2.critical + 1) < 1e-4
+    end = c.points[-1]
+    assert not end.gait.valid and min(abs(a) for a in end.gait.alphas) < 1e-6
+    assert all(pt.gait.valid for pt in c.points[:-1])
+
+
+def test_cli_margins_are_the_gait_margins():
+    from pvpdw_cosim.cli import curves as cli_curves
+    assert cli_curves.MARGINS == gait.MARGINS
+
+
 def test_validity_curve_holds_the_margin_at_zero():
     """A zero-impulse curve in (psi, l_T): the vertical impulse from the impact map of each
     point's gait (PeriodicGait.steps) is zero; it starts where `continue` loses validity."""
