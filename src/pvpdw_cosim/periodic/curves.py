@@ -59,7 +59,7 @@ from __future__ import annotations
 import csv
 import json
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -395,7 +395,8 @@ def _arclength(system: CurveSystem, a: CurvePoint, z: np.ndarray) -> float:
     return float(np.sum(system.weights * a.tangent * (z - a.z)))
 
 
-def locate(system: CurveSystem, pb: np.ndarray, a: CurvePoint, b: CurvePoint, fn, tol: float,
+def locate(system: CurveSystem, pb: np.ndarray, a: CurvePoint, b: CurvePoint,
+           fn: Callable[[CurvePoint], float], tol: float,
            discrete: bool = False) -> CurvePoint:
     """The point between a and b where fn changes sign, to `tol` in both parameters.
 

@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib.axes import Axes
 
 from pvpdw_cosim.errors import DataError
 from pvpdw_cosim.plots import save, subplots
@@ -70,7 +71,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int, bool]]:
     return out
 
 
-def draw_curves(ax, files: Sequence[str | Path | Mapping], x_name: str, y_name: str, *,
+def draw_curves(ax: Axes, files: Sequence[str | Path | Mapping], x_name: str, y_name: str, *,
                 events: bool = True, color: str | None = None) -> list:
     """Draw curve JSON files on `ax` with x_name on x and y_name on y (e.g. over an atlas
     heat map of the same plane); returns the legend handles, one per curve.
