@@ -52,6 +52,7 @@ class Sizes:
     sweep_repeats: int = 3
     branch_points: int = 80
     periodic_repeats: int = 3
+    curve_points: int = 50
 
     @classmethod
     def quick(cls) -> Sizes:

@@ -97,6 +97,10 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
                 "n/a" if not c or c.seconds is None else f"{c.seconds:.2f} s (CPU {c.extra.get('cpu', math.nan):.2f} s)"
                 + ("" if not cg or cg.seconds is None else f"; codegen {cg.seconds:.2f} s"),
                 None if not c or c.seconds is None else c.seconds < 5.0))
+    pd = rows.get("pd-curve")
+    out.append(("period-1 doubling curve, 50 points with codegen <= 10 s",
+                "n/a" if not pd or pd.seconds is None else f"{pd.seconds:.2f} s ({pd.extra['points']} points)",
+                None if not pd or pd.seconds is None else pd.seconds <= 10.0))
     return out
 
 

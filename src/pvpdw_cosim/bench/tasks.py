@@ -254,3 +254,21 @@ def continuation(ctx: Context) -> Row:
 
 def continuation_cg(ctx: Context) -> Row:
     return _continuation(ctx, codegen=True)
+
+
+def pd_curve(ctx: Context) -> Row:
+    """50 points of the period-1 doubling curve in (l_T, R), with codegen (issue 12's target)."""
+    from pvpdw_cosim.periodic.curves import bench_pd_curve
+    points = ctx.sizes.curve_points
+    bench_pd_curve(points=2, codegen=True)   # the one-off build and compilation, not timed
+    runs = [bench_pd_curve(points=points, codegen=True) for _ in range(ctx.sizes.periodic_repeats)]
+    times = [r["seconds"] for r in runs]
+    r = runs[0]
+    return Row("pd-curve", f"period-1 doubling curve in (l_T, R), {points} points (codegen)",
+               median(times), "run", repeats=times,
+               note=f"periodic.curves from l_T = 0.19, R = 0.3 upward: {r['points']} points, "
+                    f"R {r['R_range'][0]:.4f} .. {r['R_range'][1]:.4f}, {r['newton_iterations']} Newton "
+                    f"its; locating the start {median([x['start_seconds'] for x in runs]):.2f} s and "
+                    f"the build not timed; critical multiplier within {r['worst_critical_deviation']:.1e} "
+                    "of -1",
+               extra={"points": r["points"], "start_seconds": [x["start_seconds"] for x in runs]})
