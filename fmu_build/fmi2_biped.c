@@ -772,14 +772,6 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* ------------------------------------------------------------------ FMI: FMU state */
 /* The header guards against bytes of another model or build; the checksum against bytes that
  * were changed on the way (a corrupted file must be refused, never restored). */
-typedef struct { unsigned magic, bytes; char guid[48]; unsigned long long checksum; } SerialHeader;
-
-static unsigned long long fnv1a(const unsigned char *p, size_t n) {
-    unsigned long long h = 1469598103934665603ULL;
-    for (size_t i = 0; i < n; i++) h = (h ^ p[i]) * 1099511628211ULL;
-    return h;
-}
-
 /* A state an instance can resume from: one known mode, a known interface type. Reads the two
  * fields byte-wise, so the state may sit at any alignment (inside a serialized buffer). */
 static int state_plausible(const void *state) {
@@ -792,81 +784,12 @@ static int state_plausible(const void *state) {
     return ok && (type == fmi2ModelExchange || type == fmi2CoSimulation);
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    Model *m = (Model *)c;
-    if (!check_state(m, "fmi2GetFMUstate", ST_ANY)) return fmi2Error;
-    if (!state) return FAIL(m, "fmi2GetFMUstate: null pointer");
-    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
-    if (!*state) return FAIL(m, "fmi2GetFMUstate: out of memory");
-    memcpy(*state, m, STATE_BYTES);
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-    Model *m = (Model *)c;
-    if (!check_state(m, "fmi2SetFMUstate", ST_ANY)) return fmi2Error;
-    if (!state) return FAIL(m, "fmi2SetFMUstate: null state");
-    if (!state_plausible(state)) return FAIL(m, "fmi2SetFMUstate: not a state of this FMU");
-    if (((const Model *)state)->type != m->type) return FAIL(m, "fmi2SetFMUstate: state of another interface type");
-    memcpy(m, state, STATE_BYTES);
-    return fmi2OK;
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    Model *m = (Model *)c;
-    if (!m) return fmi2Error;
-    if (state && *state) {
-        m->cb.freeMemory(*state);
-        *state = NULL;
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    Model *m = (Model *)c;
-    (void)state;
-    if (!check_state(m, "fmi2SerializedFMUstateSize", ST_ANY)) return fmi2Error;
-    if (!size) return FAIL(m, "fmi2SerializedFMUstateSize: null pointer");
-    *size = sizeof(SerialHeader) + STATE_BYTES;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
-    Model *m = (Model *)c;
-    SerialHeader h;
-    if (!check_state(m, "fmi2SerializeFMUstate", ST_ANY)) return fmi2Error;
-    if (!state || !bytes) return FAIL(m, "fmi2SerializeFMUstate: null pointer");
-    if (size < sizeof h + STATE_BYTES) return FAIL(m, "fmi2SerializeFMUstate: buffer of %zu bytes is too small", size);
-    memset(&h, 0, sizeof h);
-    h.magic = SERIAL_MAGIC;
-    h.bytes = (unsigned)STATE_BYTES;
-    snprintf(h.guid, sizeof h.guid, "%s", MODEL_GUID);
-    h.checksum = fnv1a((const unsigned char *)state, STATE_BYTES);
-    memcpy(bytes, &h, sizeof h);
-    memcpy(bytes + sizeof h, state, STATE_BYTES);
-    return fmi2OK;
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
-    Model *m = (Model *)c;
-    SerialHeader h;
-    char guid[sizeof h.guid];
-    if (!check_state(m, "fmi2DeSerializeFMUstate", ST_ANY)) return fmi2Error;
-    if (!bytes || !state) return FAIL(m, "fmi2DeSerializeFMUstate: null pointer");
-    if (size != sizeof h + STATE_BYTES) return FAIL(m, "fmi2DeSerializeFMUstate: %zu bytes is not a state of this FMU", size);
-    memcpy(&h, bytes, sizeof h);
-    memset(guid, 0, sizeof guid); /* the whole field, zero padding included, as written */
-    snprintf(guid, sizeof guid, "%s", MODEL_GUID);
-    if (h.magic != SERIAL_MAGIC || h.bytes != STATE_BYTES || memcmp(h.guid, guid, sizeof guid) != 0)
-        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (GUID %s)", MODEL_GUID);
-    if (h.checksum != fnv1a((const unsigned char *)bytes + sizeof h, STATE_BYTES) ||
-        !state_plausible(bytes + sizeof h))
-        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are corrupted (checksum or content does not match)");
-    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
-    if (!*state) return FAIL(m, "fmi2DeSerializeFMUstate: out of memory");
-    memcpy(*state, bytes + sizeof h, STATE_BYTES);
-    return fmi2OK;
-}
+#define INSTANCE Model
+#define CHECK_MODE(m, fn, allowed) check_state((m), (fn), (allowed))
+#define DO_STEP_STATUS(m) ((m)->mode == ST_STEP_FAILED ? fmi2Discard : fmi2OK)
+#define LAST_SUCCESSFUL_TIME(m) ((m)->last_successful_time)
+#define TERMINATED(m) ((m)->terminate_requested)
+#include "fmi2_fmustate.inc"
 
 /* ------------------------------------------------------------------ FMI: directional derivatives */
 static int row_of(fmi2ValueReference vr) {
@@ -1060,55 +983,3 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real tc, fmi2Real h, fmi2Boolean noSe
     }
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    Model *m = (Model *)c;
-    if (!check_state(m, "fmi2CancelStep", ST_ANY)) return fmi2Error;
-    return FAIL(m, "fmi2CancelStep: fmi2DoStep is never asynchronous here, there is nothing to cancel");
-}
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    Model *m = (Model *)c;
-    if (!check_state(m, "fmi2GetStatus", ST_ANY)) return fmi2Error;
-    if (!value) return FAIL(m, "fmi2GetStatus: null pointer");
-    if (s == fmi2DoStepStatus) {
-        *value = m->mode == ST_STEP_FAILED ? fmi2Discard : fmi2OK;
-        return fmi2OK;
-    }
-    return FAIL(m, "fmi2GetStatus: status kind %d is not provided", (int)s);
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    Model *m = (Model *)c;
-    if (!check_state(m, "fmi2GetRealStatus", ST_ANY)) return fmi2Error;
-    if (!value) return FAIL(m, "fmi2GetRealStatus: null pointer");
-    if (s == fmi2LastSuccessfulTime) {
-        *value = m->last_successful_time;
-        return fmi2OK;
-    }
-    return FAIL(m, "fmi2GetRealStatus: status kind %d is not a Real status", (int)s);
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    Model *m = (Model *)c;
-    (void)value;
-    if (!check_state(m, "fmi2GetIntegerStatus", ST_ANY)) return fmi2Error;
-    return FAIL(m, "fmi2GetIntegerStatus: status kind %d is not provided", (int)s);
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    Model *m = (Model *)c;
-    if (!check_state(m, "fmi2GetBooleanStatus", ST_ANY)) return fmi2Error;
-    if (!value) return FAIL(m, "fmi2GetBooleanStatus: null pointer");
-    if (s == fmi2Terminated) {
-        *value = m->terminate_requested ? fmi2True : fmi2False;
-        return fmi2OK;
-    }
-    return FAIL(m, "fmi2GetBooleanStatus: status kind %d is not a Boolean status", (int)s);
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    Model *m = (Model *)c;
-    (void)value;
-    if (!check_state(m, "fmi2GetStringStatus", ST_ANY)) return fmi2Error;
-    return FAIL(m, "fmi2GetStringStatus: status kind %d is not provided", (int)s);
-}

@@ -169,3 +169,17 @@ def test_one_entry_point():
     mains = [n for n, p in MODULES.items() if "__main__" in p.read_text()
              and not n.startswith("pvpdw_cosim.cli")]
     assert not mains, f"entry points outside the CLI: {mains}"
+
+
+def test_package_data_carries_every_file_of_the_mapped_folders():
+    """A regular (not editable) install carries model/ and fmu_build/ through package-data
+    patterns: a file no pattern matches would be missing from an installed package."""
+    from fnmatch import fnmatch
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    data = cfg["tool"]["setuptools"]["package-data"]
+    for package, folder in (("pvpdw_cosim.model", "model"), ("pvpdw_cosim.fmu_build", "fmu_build")):
+        for path in (ROOT / folder).rglob("*"):
+            rel = path.relative_to(ROOT / folder).as_posix()
+            if path.is_dir() or path.suffix == ".py" or "__pycache__" in rel or rel.endswith(".md"):
+                continue
+            assert any(fnmatch(rel, pat) for pat in data[package]), f"{folder}/{rel} is not in package-data"

@@ -54,7 +54,7 @@ def guid(out_dir: Path, table: Table, model: FMUModel = BIPED) -> str:
     from importlib import resources
     h = hashlib.sha256((out_dir / model.model_c).read_bytes())
     h.update(repr(table.variables).encode())
-    for name in sorted(n for n in set(model.layer.values()) if n.endswith((".c", ".h"))):
+    for name in sorted(n for n in set(model.layer.values()) if n.endswith((".c", ".h", ".inc"))):
         h.update((resources.files("pvpdw_cosim.fmu_build") / name).read_bytes())
     d = h.hexdigest()
     return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"

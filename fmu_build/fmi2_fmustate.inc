@@ -1,0 +1,155 @@
+/*
+ * The FMU-state and status functions of FMI 2.0, shared by the FMI layers (fmi2_biped.c,
+ * fmi2_controller.c): included by them, not compiled on its own.
+ *
+ * An FMU state is a copy of the first STATE_BYTES bytes of the instance (everything that
+ * changes while it runs; no pointers). Serialized, it carries a header with a magic number,
+ * the size, the GUID and a checksum, so bytes of another build, truncated or changed bytes
+ * are refused.
+ *
+ * The including layer defines before it:
+ *   INSTANCE                      its instance type (a struct with `cb`, the callbacks)
+ *   STATE_BYTES, SERIAL_MAGIC     the size of the state and the magic number
+ *   CHECK_MODE(m, fn, allowed)    1 if the call is allowed now, else 0 (and a logged error)
+ *   FAIL(m, ...)                  logs an error and is fmi2Error; ST_ANY
+ *   state_plausible(const void *) whether bytes can be one of its states (mode, type)
+ *   DO_STEP_STATUS(m), LAST_SUCCESSFUL_TIME(m), TERMINATED(m)   the status values
+ */
+
+typedef struct { unsigned magic, bytes; char guid[48]; unsigned long long checksum; } SerialHeader;
+
+static unsigned long long fnv1a(const unsigned char *p, size_t n) {
+    unsigned long long h = 1469598103934665603ULL;
+    for (size_t i = 0; i < n; i++) h = (h ^ p[i]) * 1099511628211ULL;
+    return h;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!CHECK_MODE(m, "fmi2GetFMUstate", ST_ANY)) return fmi2Error;
+    if (!state) return FAIL(m, "fmi2GetFMUstate: null pointer");
+    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
+    if (!*state) return FAIL(m, "fmi2GetFMUstate: out of memory");
+    memcpy(*state, m, STATE_BYTES);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!CHECK_MODE(m, "fmi2SetFMUstate", ST_ANY)) return fmi2Error;
+    if (!state) return FAIL(m, "fmi2SetFMUstate: null state");
+    if (!state_plausible(state)) return FAIL(m, "fmi2SetFMUstate: not a state of this FMU");
+    if (((const INSTANCE *)state)->type != m->type) return FAIL(m, "fmi2SetFMUstate: state of another interface type");
+    memcpy(m, state, STATE_BYTES);
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!m) return fmi2Error;
+    if (state && *state) {
+        m->cb.freeMemory(*state);
+        *state = NULL;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
+    INSTANCE *m = (INSTANCE *)c;
+    (void)state;
+    if (!CHECK_MODE(m, "fmi2SerializedFMUstateSize", ST_ANY)) return fmi2Error;
+    if (!size) return FAIL(m, "fmi2SerializedFMUstateSize: null pointer");
+    *size = sizeof(SerialHeader) + STATE_BYTES;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
+    INSTANCE *m = (INSTANCE *)c;
+    SerialHeader h;
+    if (!CHECK_MODE(m, "fmi2SerializeFMUstate", ST_ANY)) return fmi2Error;
+    if (!state || !bytes) return FAIL(m, "fmi2SerializeFMUstate: null pointer");
+    if (size < sizeof h + STATE_BYTES) return FAIL(m, "fmi2SerializeFMUstate: buffer of %zu bytes is too small", size);
+    memset(&h, 0, sizeof h);
+    h.magic = SERIAL_MAGIC;
+    h.bytes = (unsigned)STATE_BYTES;
+    snprintf(h.guid, sizeof h.guid, "%s", MODEL_GUID);
+    h.checksum = fnv1a((const unsigned char *)state, STATE_BYTES);
+    memcpy(bytes, &h, sizeof h);
+    memcpy(bytes + sizeof h, state, STATE_BYTES);
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
+    INSTANCE *m = (INSTANCE *)c;
+    SerialHeader h;
+    char guid[sizeof h.guid];
+    if (!CHECK_MODE(m, "fmi2DeSerializeFMUstate", ST_ANY)) return fmi2Error;
+    if (!bytes || !state) return FAIL(m, "fmi2DeSerializeFMUstate: null pointer");
+    if (size != sizeof h + STATE_BYTES) return FAIL(m, "fmi2DeSerializeFMUstate: %zu bytes is not a state of this FMU", size);
+    memcpy(&h, bytes, sizeof h);
+    memset(guid, 0, sizeof guid); /* the whole field, zero padding included, as written */
+    snprintf(guid, sizeof guid, "%s", MODEL_GUID);
+    if (h.magic != SERIAL_MAGIC || h.bytes != STATE_BYTES || memcmp(h.guid, guid, sizeof guid) != 0)
+        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (GUID %s)", MODEL_GUID);
+    if (h.checksum != fnv1a((const unsigned char *)bytes + sizeof h, STATE_BYTES) ||
+        !state_plausible(bytes + sizeof h))
+        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are corrupted (checksum or content does not match)");
+    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
+    if (!*state) return FAIL(m, "fmi2DeSerializeFMUstate: out of memory");
+    memcpy(*state, bytes + sizeof h, STATE_BYTES);
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------ status */
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!CHECK_MODE(m, "fmi2CancelStep", ST_ANY)) return fmi2Error;
+    return FAIL(m, "fmi2CancelStep: fmi2DoStep is never asynchronous here, there is nothing to cancel");
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!CHECK_MODE(m, "fmi2GetStatus", ST_ANY)) return fmi2Error;
+    if (!value) return FAIL(m, "fmi2GetStatus: null pointer");
+    if (s == fmi2DoStepStatus) {
+        *value = DO_STEP_STATUS(m);
+        return fmi2OK;
+    }
+    return FAIL(m, "fmi2GetStatus: status kind %d is not provided", (int)s);
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!CHECK_MODE(m, "fmi2GetRealStatus", ST_ANY)) return fmi2Error;
+    if (!value) return FAIL(m, "fmi2GetRealStatus: null pointer");
+    if (s == fmi2LastSuccessfulTime) {
+        *value = LAST_SUCCESSFUL_TIME(m);
+        return fmi2OK;
+    }
+    return FAIL(m, "fmi2GetRealStatus: status kind %d is not a Real status", (int)s);
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    INSTANCE *m = (INSTANCE *)c;
+    (void)value;
+    if (!CHECK_MODE(m, "fmi2GetIntegerStatus", ST_ANY)) return fmi2Error;
+    return FAIL(m, "fmi2GetIntegerStatus: status kind %d is not provided", (int)s);
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!CHECK_MODE(m, "fmi2GetBooleanStatus", ST_ANY)) return fmi2Error;
+    if (!value) return FAIL(m, "fmi2GetBooleanStatus: null pointer");
+    if (s == fmi2Terminated) {
+        *value = TERMINATED(m) ? fmi2True : fmi2False;
+        return fmi2OK;
+    }
+    return FAIL(m, "fmi2GetBooleanStatus: status kind %d is not a Boolean status", (int)s);
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    INSTANCE *m = (INSTANCE *)c;
+    (void)value;
+    if (!CHECK_MODE(m, "fmi2GetStringStatus", ST_ANY)) return fmi2Error;
+    return FAIL(m, "fmi2GetStringStatus: status kind %d is not provided", (int)s);
+}
