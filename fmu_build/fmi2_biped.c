@@ -289,21 +289,6 @@ static void fall_reason(Model *m, double t, const double *x, char *reason, size_
 }
 
 /* ------------------------------------------------------------------ parameter checks */
-static const char *real_check(int vr, double v, char *buf, size_t n) {
-    const double lo = REAL_MIN[vr], hi = REAL_MAX[vr];
-    if (!isfinite(v)) {
-        snprintf(buf, n, "%s = %g is not a finite number", REAL_NAME[vr], v);
-        return buf;
-    }
-    if ((!isnan(lo) && (REAL_MIN_EXCL[vr] ? v <= lo : v < lo)) ||
-        (!isnan(hi) && (REAL_MAX_EXCL[vr] ? v >= hi : v > hi))) {
-        snprintf(buf, n, "%s = %g is outside its valid range %c%g, %g%c", REAL_NAME[vr], v,
-                 REAL_MIN_EXCL[vr] ? '(' : '[', lo, hi, REAL_MAX_EXCL[vr] ? ')' : ']');
-        return buf;
-    }
-    return NULL;
-}
-
 /* Conditions that involve more than one parameter, or the start state. */
 static const char *consistency_check(Model *m, char *buf, size_t n) {
     double l = m->r[VR_a] + m->r[VR_b], x[NX], z[N_INDICATORS];
@@ -454,6 +439,23 @@ static void set_defaults(Model *m) {
     memset(&m->ig, 0, sizeof m->ig);
 }
 
+static int state_plausible(const void *state) {
+    const int modes[] = {ST_INSTANTIATED, ST_INIT, ST_EVENT, ST_CONT, ST_STEP_DONE, ST_STEP_FAILED, ST_TERMINATED};
+    int mode, ok = 0;
+    fmi2Type type;
+    memcpy(&mode, (const char *)state + offsetof(Model, mode), sizeof mode);
+    memcpy(&type, (const char *)state + offsetof(Model, type), sizeof type);
+    for (size_t i = 0; i < sizeof modes / sizeof *modes; i++) ok |= mode == modes[i];
+    return ok && (type == fmi2ModelExchange || type == fmi2CoSimulation);
+}
+
+#define INSTANCE Model
+#define CHECK_MODE(m, fn, allowed) check_state((m), (fn), (allowed))
+#define DO_STEP_STATUS(m) ((m)->mode == ST_STEP_FAILED ? fmi2Discard : fmi2OK)
+#define LAST_SUCCESSFUL_TIME(m) ((m)->last_successful_time)
+#define TERMINATED(m) ((m)->terminate_requested)
+#include "fmi2_shared.inc"
+
 /* The state after a heel strike is where a step starts: at initialization, step 0 starts. */
 static void begin_first_step(Model *m) {
     double x[NX];
@@ -516,19 +518,6 @@ void fmi2FreeInstance(fmi2Component c) {
     m->cb.freeMemory(m);
 }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
-    Model *m = (Model *)c;
-    if (!m) return fmi2Error;
-    for (size_t i = 0; i < n; i++) {
-        int ok = 0;
-        for (size_t k = 0; k < sizeof CAT_NAMES / sizeof *CAT_NAMES; k++)
-            if (cats && cats[i] && strcmp(cats[i], CAT_NAMES[k]) == 0) ok = 1;
-        if (!ok) return FAIL(m, "fmi2SetDebugLogging: unknown log category %s", cats && cats[i] ? cats[i] : "(null)");
-    }
-    m->logging_on = loggingOn ? 1 : 0;
-    return fmi2OK;
-}
-
 /* The tolerance rule. The co-simulation solver's tolerance is the parameter tol. A tol set by
  * fmi2SetReal wins over the tolerance an importer passes to fmi2SetupExperiment, whichever
  * call comes first; without one the importer's tolerance is used, clamped to tol's valid
@@ -575,13 +564,6 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real
     return status;
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    Model *m = (Model *)c;
-    if (!check_state(m, "fmi2EnterInitializationMode", ST_INSTANTIATED)) return fmi2Error;
-    m->mode = ST_INIT;
-    return fmi2OK;
-}
-
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Model *m = (Model *)c;
     char buf[600];
@@ -601,14 +583,6 @@ fmi2Status fmi2Terminate(fmi2Component c) {
     Model *m = (Model *)c;
     if (!check_state(m, "fmi2Terminate", ST_RUNNING)) return fmi2Error;
     m->mode = ST_TERMINATED;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    Model *m = (Model *)c;
-    if (!m) return fmi2Error;
-    set_defaults(m);
-    m->mode = ST_INSTANTIATED;
     return fmi2OK;
 }
 
@@ -761,35 +735,12 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     return fmi2OK;
 }
 
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
-    Model *m = (Model *)c;
-    (void)value;
-    if (!check_state(m, "fmi2SetString", ST_ANY)) return fmi2Error;
-    if (n > 0) return FAIL(m, "fmi2SetString: the model has no String variables (value reference %u)", vr ? (unsigned)vr[0] : 0u);
-    return fmi2OK;
-}
-
 /* ------------------------------------------------------------------ FMI: FMU state */
 /* The header guards against bytes of another model or build; the checksum against bytes that
  * were changed on the way (a corrupted file must be refused, never restored). */
 /* A state an instance can resume from: one known mode, a known interface type. Reads the two
  * fields byte-wise, so the state may sit at any alignment (inside a serialized buffer). */
-static int state_plausible(const void *state) {
-    const int modes[] = {ST_INSTANTIATED, ST_INIT, ST_EVENT, ST_CONT, ST_STEP_DONE, ST_STEP_FAILED, ST_TERMINATED};
-    int mode, ok = 0;
-    fmi2Type type;
-    memcpy(&mode, (const char *)state + offsetof(Model, mode), sizeof mode);
-    memcpy(&type, (const char *)state + offsetof(Model, type), sizeof type);
-    for (size_t i = 0; i < sizeof modes / sizeof *modes; i++) ok |= mode == modes[i];
-    return ok && (type == fmi2ModelExchange || type == fmi2CoSimulation);
-}
 
-#define INSTANCE Model
-#define CHECK_MODE(m, fn, allowed) check_state((m), (fn), (allowed))
-#define DO_STEP_STATUS(m) ((m)->mode == ST_STEP_FAILED ? fmi2Discard : fmi2OK)
-#define LAST_SUCCESSFUL_TIME(m) ((m)->last_successful_time)
-#define TERMINATED(m) ((m)->terminate_requested)
-#include "fmi2_fmustate.inc"
 
 /* ------------------------------------------------------------------ FMI: directional derivatives */
 static int row_of(fmi2ValueReference vr) {
@@ -946,24 +897,6 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size
 }
 
 /* ------------------------------------------------------------------ FMI: co-simulation */
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    Model *m = (Model *)c;
-    (void)vr; (void)order; (void)value;
-    if (!check_state(m, "fmi2SetRealInputDerivatives", ST_ANY)) return fmi2Error;
-    if (n == 0) return fmi2OK;
-    return FAIL(m, "fmi2SetRealInputDerivatives: inputs are held constant over a step (canInterpolateInputs is false)");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    Model *m = (Model *)c;
-    (void)vr; (void)order; (void)value;
-    if (!check_state(m, "fmi2GetRealOutputDerivatives", ST_ANY)) return fmi2Error;
-    if (n == 0) return fmi2OK;
-    return FAIL(m, "fmi2GetRealOutputDerivatives: output derivatives are not provided (maxOutputDerivativeOrder is 0)");
-}
-
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real tc, fmi2Real h, fmi2Boolean noSetPrior) {
     Model *m = (Model *)c;
     (void)noSetPrior;

@@ -140,21 +140,6 @@ static int update(Ctrl *m) {
     return 0;
 }
 
-static const char *real_check(int vr, double v, char *buf, size_t n) {
-    const double lo = REAL_MIN[vr], hi = REAL_MAX[vr];
-    if (!isfinite(v)) {
-        snprintf(buf, n, "%s = %g is not a finite number", REAL_NAME[vr], v);
-        return buf;
-    }
-    if ((!isnan(lo) && (REAL_MIN_EXCL[vr] ? v <= lo : v < lo)) ||
-        (!isnan(hi) && (REAL_MAX_EXCL[vr] ? v >= hi : v > hi))) {
-        snprintf(buf, n, "%s = %g is outside its valid range %c%g, %g%c", REAL_NAME[vr], v,
-                 REAL_MIN_EXCL[vr] ? '(' : '[', lo, hi, REAL_MAX_EXCL[vr] ? ')' : ']');
-        return buf;
-    }
-    return NULL;
-}
-
 static void set_defaults(Ctrl *m) {
     for (int i = 0; i < N_REAL; i++) m->r[i] = REAL_START[i];
     for (int i = 0; i < N_OUTPUTS; i++) m->r[OUTPUT_VR[i]] = 0.0; /* held outputs: no command yet */
@@ -165,6 +150,23 @@ static void set_defaults(Ctrl *m) {
     m->sampled = 0;
     m->outputs_dirty = 1;
 }
+
+static int state_plausible(const void *state) {
+    const int modes[] = {ST_INSTANTIATED, ST_INIT, ST_STEP_DONE, ST_TERMINATED};
+    int mode, ok = 0;
+    fmi2Type type;
+    memcpy(&mode, (const char *)state + offsetof(Ctrl, mode), sizeof mode);
+    memcpy(&type, (const char *)state + offsetof(Ctrl, type), sizeof type);
+    for (size_t i = 0; i < sizeof modes / sizeof *modes; i++) ok |= mode == modes[i];
+    return ok && type == fmi2CoSimulation;
+}
+
+#define INSTANCE Ctrl
+#define CHECK_MODE(m, fn, allowed) check_mode((m), (fn), (allowed))
+#define DO_STEP_STATUS(m) fmi2OK
+#define LAST_SUCCESSFUL_TIME(m) ((m)->time)
+#define TERMINATED(m) 0
+#include "fmi2_shared.inc"
 
 /* ------------------------------------------------------------------ FMI: common */
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -218,19 +220,6 @@ void fmi2FreeInstance(fmi2Component c) {
     if (m) m->cb.freeMemory(m);
 }
 
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
-    Ctrl *m = (Ctrl *)c;
-    if (!m) return fmi2Error;
-    for (size_t i = 0; i < n; i++) {
-        int ok = 0;
-        for (size_t k = 0; k < sizeof CAT_NAMES / sizeof *CAT_NAMES; k++)
-            if (cats && cats[i] && strcmp(cats[i], CAT_NAMES[k]) == 0) ok = 1;
-        if (!ok) return FAIL(m, "fmi2SetDebugLogging: unknown log category %s", cats && cats[i] ? cats[i] : "(null)");
-    }
-    m->logging_on = loggingOn ? 1 : 0;
-    return fmi2OK;
-}
-
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real t0,
                                fmi2Boolean stopDefined, fmi2Real tStop) {
     Ctrl *m = (Ctrl *)c;
@@ -239,13 +228,6 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real
     if (!isfinite(t0)) return FAIL(m, "fmi2SetupExperiment: startTime = %g is not finite", t0);
     if (stopDefined && !(tStop >= t0)) return FAIL(m, "fmi2SetupExperiment: stopTime %g before startTime %g", tStop, t0);
     m->time = t0;
-    return fmi2OK;
-}
-
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    Ctrl *m = (Ctrl *)c;
-    if (!check_mode(m, "fmi2EnterInitializationMode", ST_INSTANTIATED)) return fmi2Error;
-    m->mode = ST_INIT;
     return fmi2OK;
 }
 
@@ -261,14 +243,6 @@ fmi2Status fmi2Terminate(fmi2Component c) {
     Ctrl *m = (Ctrl *)c;
     if (!check_mode(m, "fmi2Terminate", ST_STEP_DONE)) return fmi2Error;
     m->mode = ST_TERMINATED;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    Ctrl *m = (Ctrl *)c;
-    if (!m) return fmi2Error;
-    set_defaults(m);
-    m->mode = ST_INSTANTIATED;
     return fmi2OK;
 }
 
@@ -367,51 +341,10 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     return fmi2OK;
 }
 
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
-    Ctrl *m = (Ctrl *)c;
-    (void)value;
-    if (!check_mode(m, "fmi2SetString", ST_ANY)) return fmi2Error;
-    if (n > 0) return FAIL(m, "fmi2SetString: the model has no String variables (value reference %u)", vr ? (unsigned)vr[0] : 0u);
-    return fmi2OK;
-}
-
 /* ------------------------------------------------------------------ FMI: FMU state */
-static int state_plausible(const void *state) {
-    const int modes[] = {ST_INSTANTIATED, ST_INIT, ST_STEP_DONE, ST_TERMINATED};
-    int mode, ok = 0;
-    fmi2Type type;
-    memcpy(&mode, (const char *)state + offsetof(Ctrl, mode), sizeof mode);
-    memcpy(&type, (const char *)state + offsetof(Ctrl, type), sizeof type);
-    for (size_t i = 0; i < sizeof modes / sizeof *modes; i++) ok |= mode == modes[i];
-    return ok && type == fmi2CoSimulation;
-}
 
-#define INSTANCE Ctrl
-#define CHECK_MODE(m, fn, allowed) check_mode((m), (fn), (allowed))
-#define DO_STEP_STATUS(m) fmi2OK
-#define LAST_SUCCESSFUL_TIME(m) ((m)->time)
-#define TERMINATED(m) 0
-#include "fmi2_fmustate.inc"
 
 /* ------------------------------------------------------------------ FMI: co-simulation */
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    Ctrl *m = (Ctrl *)c;
-    (void)vr; (void)order; (void)value;
-    if (!check_mode(m, "fmi2SetRealInputDerivatives", ST_ANY)) return fmi2Error;
-    if (n == 0) return fmi2OK;
-    return FAIL(m, "fmi2SetRealInputDerivatives: inputs are held constant over a step (canInterpolateInputs is false)");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    Ctrl *m = (Ctrl *)c;
-    (void)vr; (void)order; (void)value;
-    if (!check_mode(m, "fmi2GetRealOutputDerivatives", ST_ANY)) return fmi2Error;
-    if (n == 0) return fmi2OK;
-    return FAIL(m, "fmi2GetRealOutputDerivatives: output derivatives are not provided (maxOutputDerivativeOrder is 0)");
-}
-
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real tc, fmi2Real h, fmi2Boolean noSetPrior) {
     Ctrl *m = (Ctrl *)c;
     (void)noSetPrior;

@@ -12,7 +12,7 @@ from pvpdw_cosim.export.ctree import cmake_build, parse_example
 from pvpdw_cosim.simulate import STEP_FIELDS
 
 TREE_FILES = ("CMakeLists.txt", "pvpdw_model.c", "pvpdw_model.h", "model_vars.h", "model_sizes.h", "fmi2_biped.c",
-              "fmi2_fmustate.inc", "cosim_solver.c", "cosim_solver.h",
+              "fmi2_shared.inc", "cosim_solver.c", "cosim_solver.h",
               "pvpdw_biped_all.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
               "example_cosim.c", "modelDescription.xml", "README.txt")
 

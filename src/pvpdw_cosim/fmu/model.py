@@ -70,7 +70,7 @@ BIPED = FMUModel(
     table_path=TABLE_PATH,
     functions=_biped_functions,
     # pvpdw_biped_all.c: the one file a source-FMU importer compiles (FMI layer + solver + model)
-    layer={n: n for n in ("fmi2_biped.c", "fmi2_fmustate.inc", "cosim_solver.c", "cosim_solver.h",
+    layer={n: n for n in ("fmi2_biped.c", "fmi2_shared.inc", "cosim_solver.c", "cosim_solver.h",
                           "pvpdw_biped_all.c", "CMakeLists.txt")},
     description="Asano & Luo's biped with semicircular feet and a torso on a bisecting hip "
                 "mechanism, driven by pseudo virtual passive dynamic walking",

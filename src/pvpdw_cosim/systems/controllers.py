@@ -9,7 +9,7 @@ from pvpdw_cosim.fmu.build import ensure_fmu
 from pvpdw_cosim.fmu.model import BIPED, FMUModel
 from pvpdw_cosim.model import controllers
 
-_LAYER = {"fmi2_controller.c": "fmi2_controller.c", "fmi2_fmustate.inc": "fmi2_fmustate.inc",
+_LAYER = {"fmi2_controller.c": "fmi2_controller.c", "fmi2_shared.inc": "fmi2_shared.inc",
           "CMakeLists.txt": "CMakeLists_controller.txt"}
 _LOGS = {"logEvents": "controller updates", "logStatusError": "rejected calls and invalid values",
          "logAll": "everything"}

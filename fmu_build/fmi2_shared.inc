@@ -1,6 +1,7 @@
 /*
- * The FMU-state and status functions of FMI 2.0, shared by the FMI layers (fmi2_biped.c,
- * fmi2_controller.c): included by them, not compiled on its own.
+ * What the FMI layers (fmi2_biped.c, fmi2_controller.c) do alike: the FMU state, the status
+ * calls, the range check of a Real and the calls both answer the same way. Included by them
+ * (after their helpers), not compiled on its own.
  *
  * An FMU state is a copy of the first STATE_BYTES bytes of the instance (everything that
  * changes while it runs; no pointers). Serialized, it carries a header with a magic number,
@@ -14,6 +15,7 @@
  *   FAIL(m, ...)                  logs an error and is fmi2Error; ST_ANY
  *   state_plausible(const void *) whether bytes can be one of its states (mode, type)
  *   DO_STEP_STATUS(m), LAST_SUCCESSFUL_TIME(m), TERMINATED(m)   the status values
+ *   set_defaults(m), logmsg, the instance fields mode, type, logging_on, cb; REAL_* (model_vars.h)
  */
 
 typedef struct { unsigned magic, bytes; char guid[48]; unsigned long long checksum; } SerialHeader;
@@ -152,4 +154,74 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
     (void)value;
     if (!CHECK_MODE(m, "fmi2GetStringStatus", ST_ANY)) return fmi2Error;
     return FAIL(m, "fmi2GetStringStatus: status kind %d is not provided", (int)s);
+}
+
+/* ------------------------------------------------------------------ alike in both layers */
+static const char *real_check(int vr, double v, char *buf, size_t n) {
+    const double lo = REAL_MIN[vr], hi = REAL_MAX[vr];
+    if (!isfinite(v)) {
+        snprintf(buf, n, "%s = %g is not a finite number", REAL_NAME[vr], v);
+        return buf;
+    }
+    if ((!isnan(lo) && (REAL_MIN_EXCL[vr] ? v <= lo : v < lo)) ||
+        (!isnan(hi) && (REAL_MAX_EXCL[vr] ? v >= hi : v > hi))) {
+        snprintf(buf, n, "%s = %g is outside its valid range %c%g, %g%c", REAL_NAME[vr], v,
+                 REAL_MIN_EXCL[vr] ? '(' : '[', lo, hi, REAL_MAX_EXCL[vr] ? ')' : ']');
+        return buf;
+    }
+    return NULL;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!CHECK_MODE(m, "fmi2EnterInitializationMode", ST_INSTANTIATED)) return fmi2Error;
+    m->mode = ST_INIT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!m) return fmi2Error;
+    set_defaults(m);
+    m->mode = ST_INSTANTIATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n, const fmi2String cats[]) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!m) return fmi2Error;
+    for (size_t i = 0; i < n; i++) {
+        int ok = 0;
+        for (size_t k = 0; k < sizeof CAT_NAMES / sizeof *CAT_NAMES; k++)
+            if (cats && cats[i] && strcmp(cats[i], CAT_NAMES[k]) == 0) ok = 1;
+        if (!ok) return FAIL(m, "fmi2SetDebugLogging: unknown log category %s", cats && cats[i] ? cats[i] : "(null)");
+    }
+    m->logging_on = loggingOn ? 1 : 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String value[]) {
+    INSTANCE *m = (INSTANCE *)c;
+    (void)value;
+    if (!CHECK_MODE(m, "fmi2SetString", ST_ANY)) return fmi2Error;
+    if (n > 0) return FAIL(m, "fmi2SetString: the model has no String variables (value reference %u)", vr ? (unsigned)vr[0] : 0u);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    INSTANCE *m = (INSTANCE *)c;
+    (void)vr; (void)order; (void)value;
+    if (!CHECK_MODE(m, "fmi2SetRealInputDerivatives", ST_ANY)) return fmi2Error;
+    if (n == 0) return fmi2OK;
+    return FAIL(m, "fmi2SetRealInputDerivatives: inputs are held constant over a step (canInterpolateInputs is false)");
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    INSTANCE *m = (INSTANCE *)c;
+    (void)vr; (void)order; (void)value;
+    if (!CHECK_MODE(m, "fmi2GetRealOutputDerivatives", ST_ANY)) return fmi2Error;
+    if (n == 0) return fmi2OK;
+    return FAIL(m, "fmi2GetRealOutputDerivatives: output derivatives are not provided (maxOutputDerivativeOrder is 0)");
 }
