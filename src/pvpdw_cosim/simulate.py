@@ -10,7 +10,7 @@ import shutil
 from ctypes import byref
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import fmpy
 import numpy as np
@@ -163,8 +163,10 @@ class Simulator:
     def run(self, n_steps: int | None = None, t_end: float | None = None,
             state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
             tol: float = 1e-10, series_dt: float | None = None,
-            u_ext: tuple[float, float] = (0.0, 0.0)) -> Run:
-        """Simulate until `n_steps` heel strikes or time `t_end` (whichever comes first).
+            u_ext: tuple[float, float] = (0.0, 0.0),
+            stop: Callable[[list[dict]], bool] | None = None) -> Run:
+        """Simulate until `n_steps` heel strikes or time `t_end` (whichever comes first), or
+        until `stop(steps)`, asked after each heel strike with the records so far, is true.
 
         Without `series_dt` the communication step follows the gait (0.8 of the last step
         period), and a step that holds two heel strikes is redone in halves from a saved
@@ -217,6 +219,8 @@ class Simulator:
                 run.steps.append(self._record())
                 count = new
                 h_gait = max(COMM_STEP_FRACTION * run.steps[-1]["T"], MIN_COMM_STEP)
+                if stop is not None and ok and stop(run.steps):
+                    n_max = count
             if series_dt:
                 sample()
             if not ok:
