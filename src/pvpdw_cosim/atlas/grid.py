@@ -1,0 +1,230 @@
+"""An atlas's definition as plain data: the grid axes, the fixed parameters, the settings.
+
+`--grid NAME=START:STOP:N` gives N values from START to STOP inclusive, `--grid
+NAME=V1,V2,...` a list; at least two parameters, each with at least two strictly monotone
+values. Values are rounded to 12 digits, as a sweep's are, so a grid value and the same
+value of `pvpdw sweep` are the same float. Everything is checked here, before any work
+starts, and a problem is one `InputError` naming it.
+
+The states are carried along one axis (`along`, by default the first grid): the cells that
+share the values of all other axes form a row, one task.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+from pvpdw_cosim import params as parameters
+from pvpdw_cosim.errors import InputError
+
+MAX_VALUES = 100_000   # per axis: far beyond any map one would compute
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One grid parameter and its values, in the order the states are carried."""
+
+    name: str
+    values: tuple[float, ...]
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+def _round(x: float) -> float:
+    return round(x, 12) + 0.0
+
+
+def parse_axis(text: str) -> Axis:
+    """'l_T=-0.3:0.5:100' or 'R=0.3,0.35,0.4' -> Axis (checked; InputError otherwise)."""
+    name, sep, spec = str(text).partition("=")
+    name, spec = name.strip(), spec.strip()
+    if not sep or not name or not spec:
+        raise InputError(f"--grid expects NAME=START:STOP:N or NAME=V1,V2,..., got {text!r}")
+    if name not in parameters.robot_names():
+        parameters.variable(name)   # an unknown name: the parameters' own message
+        raise InputError(f"--grid {name}: only robot parameters can be mapped "
+                         f"({', '.join(parameters.robot_names())}); give settings as options")
+    if ":" in spec:
+        parts = [p.strip() for p in spec.split(":")]
+        if len(parts) != 3 or not all(parts):
+            raise InputError(f"--grid {name}={spec}: a range is START:STOP:N")
+        start, stop = (_number(name, p) for p in parts[:2])
+        try:
+            n = int(parts[2])
+        except ValueError:
+            raise InputError(f"--grid {name}={spec}: N = {parts[2]!r} is not a whole number") from None
+        if n < 2:
+            raise InputError(f"--grid {name}={spec}: N must be at least 2, got {n}")
+        if n > MAX_VALUES:
+            raise InputError(f"--grid {name}={spec}: N = {n} is more than {MAX_VALUES}")
+        if start == stop:
+            raise InputError(f"--grid {name}={spec}: START and STOP are both {_fmt(start)}")
+        values = [start] + [_round(start + (stop - start) * i / (n - 1)) for i in range(1, n - 1)] + [stop]
+    else:
+        values = [_number(name, p.strip()) for p in spec.split(",") if p.strip()]
+        if len(values) < 2:
+            raise InputError(f"--grid {name}={spec}: a grid needs at least two values "
+                             "(fix a single value with --set)")
+    if len(set(values)) != len(values):
+        raise InputError(f"--grid {name}={spec}: a value is given twice")
+    steps = [b - a for a, b in zip(values, values[1:], strict=False)]
+    if not (all(s > 0 for s in steps) or all(s < 0 for s in steps)):
+        raise InputError(f"--grid {name}={spec}: the values must be strictly increasing or "
+                         "decreasing")
+    for v in values:
+        parameters.convert(name, v)
+    return Axis(name, tuple(float(v) for v in values))
+
+
+def _number(name: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"--grid {name}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InputError(f"--grid {name}: {text!r} is not a finite number")
+    return _round(value)
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How each cell is simulated and classified (see atlas.settle)."""
+
+    tol: float = 1e-10              # the FMU's solver tolerance
+    period_tol: float = 1e-6        # steady.period.detect_period's tolerance
+    early: bool = True              # end the transient when the states repeat
+    settle_tol: float = 1e-10       # estimated distance to the cycle that ends the transient
+    max_transient: int = 300        # cap of the transient (early) / the transient (fixed)
+    record: int = 32                # steps classified after a transient that did not settle
+    record_cycles: int = 2          # cycles recorded after an early-settled transient
+
+    def __post_init__(self) -> None:
+        for name in ("tol", "period_tol", "settle_tol"):
+            x = getattr(self, name)
+            if not (math.isfinite(x) and x > 0):
+                raise InputError(f"{name.replace('_', '-')} must be a positive number, got {x}")
+        if self.max_transient < 0:
+            raise InputError(f"--max-transient must be >= 0, got {self.max_transient}")
+        if self.record < 2:
+            raise InputError(f"--record must be at least 2, got {self.record}")
+        if self.record_cycles < 2:
+            raise InputError(f"--record-cycles must be at least 2, got {self.record_cycles}")
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The axes (command-line order), the carried axis, fixed parameters and settings."""
+
+    axes: tuple[Axis, ...]
+    fixed: Mapping[str, float] = field(default_factory=dict)
+    along: str | None = None
+    settings: Settings = field(default_factory=Settings)
+
+    def __post_init__(self) -> None:
+        names = [a.name for a in self.axes]
+        if len(self.axes) < 2:
+            raise InputError(f"an atlas maps at least two parameters: give two or more --grid "
+                             f"(got {len(self.axes)}; `pvpdw sweep` does one)")
+        dup = next((n for n in names if names.count(n) > 1), None)
+        if dup:
+            raise InputError(f"--grid {dup} is given twice")
+        fixed = dict(parameters.check(self.fixed))
+        both = sorted(set(fixed) & set(names))
+        if both:
+            raise InputError(f"{both[0]} is on the grid and cannot also be --set")
+        if "tol" in fixed:
+            raise InputError("give the solver tolerance with --tol, not --set tol")
+        object.__setattr__(self, "fixed", dict(sorted(fixed.items())))
+        along = self.along or names[0]
+        if along not in names:
+            raise InputError(f"--along {along}: not a grid parameter ({', '.join(names)})")
+        object.__setattr__(self, "along", along)
+        # every range holds at each value; R < a + b is linear, so the box's corners suffice
+        for corner in itertools.product(*[(a.values[0], a.values[-1]) for a in self.axes]):
+            parameters.robot(self.fixed | dict(zip(names, corner, strict=True)))
+
+    # -------------------------------------------------------------- shape
+    @property
+    def names(self) -> list[str]:
+        return [a.name for a in self.axes]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(a) for a in self.axes)
+
+    def axis(self, name: str) -> Axis:
+        return self.axes[self.names.index(name)]
+
+    @property
+    def along_axis(self) -> Axis:
+        return self.axis(self.along)
+
+    @property
+    def row_axes(self) -> tuple[Axis, ...]:
+        """The axes a row is fixed on (all but `along`), in command-line order."""
+        return tuple(a for a in self.axes if a.name != self.along)
+
+    @property
+    def n_rows(self) -> int:
+        return math.prod(len(a) for a in self.row_axes)
+
+    @property
+    def n_cells(self) -> int:
+        return math.prod(self.shape)
+
+    def row_order(self) -> list[tuple[int, ...]]:
+        """Row indices (over `row_axes`) in a snake order: each row is a neighbour of the one
+        before it (one index changes by one), so a row can start from its predecessor."""
+        return snake([len(a) for a in self.row_axes])
+
+    def row_params(self, row: Sequence[int]) -> dict[str, float]:
+        """The fixed parameters and the row's values of the row axes."""
+        return dict(self.fixed) | {a.name: a.values[i] for a, i in zip(self.row_axes, row, strict=True)}
+
+    def cell_index(self, row: Sequence[int], j: int) -> tuple[int, ...]:
+        """The full index (command-line axis order) of cell j of row `row`."""
+        it = iter(row)
+        return tuple(j if a.name == self.along else next(it) for a in self.axes)
+
+    def robot_params(self) -> dict[str, float | bool]:
+        """Every robot parameter at the grid's first cell (the grid axes vary from it)."""
+        return parameters.robot(self.fixed | {a.name: a.values[0] for a in self.axes})
+
+    def to_dict(self) -> dict:
+        return {"axes": {a.name: list(a.values) for a in self.axes}, "along": self.along,
+                "fixed": dict(self.fixed), "settings": self.settings.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Grid:
+        return cls(tuple(Axis(n, tuple(v)) for n, v in d["axes"].items()), d["fixed"], d["along"],
+                   Settings(**d["settings"]))
+
+
+def snake(sizes: Sequence[int]) -> list[tuple[int, ...]]:
+    """All indices of a box of `sizes`, consecutive ones differing by one in one place (the
+    last index runs fastest, back and forth)."""
+    if not sizes:
+        return [()]
+    out: list[tuple[int, ...]] = []
+    inner = snake(sizes[1:])
+    for i in range(sizes[0]):
+        out += [(i, *t) for t in (inner if i % 2 == 0 else reversed(inner))]
+    return out
+
+
+def parse_grid(grids: Iterable[str] | None, sets: Iterable[str] | None = None,
+               along: str | None = None, settings: Settings | None = None) -> Grid:
+    """A Grid from --grid and --set texts (InputError names the first problem)."""
+    axes = tuple(parse_axis(g) for g in grids or [])
+    fixed = parameters.parse_assignments(sets, "--set")
+    return Grid(axes, fixed, along, settings or Settings())
