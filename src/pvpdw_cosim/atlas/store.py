@@ -45,6 +45,8 @@ TIMING = ("elapsed",)          # variables that hold timings, not results
 CELL_VARS = (*SCALARS, "alpha", "state", "fall_reason")
 ROW_VARS = ("start", "done")
 MATCH_KEYS = ("format", "grid", "params", "origin")
+WHAT = {"format": "format", "grid": "grid, fixed parameters or settings",
+        "params": "parameter set", "origin": "start state"}
 
 
 def all_versions() -> dict[str, str]:
@@ -176,7 +178,7 @@ class Store:
             if key == "origin" and meta.get("origin", {}).get("source") == "collocation":
                 continue   # the stored collocation gait is reused, not recomputed
             if self.meta.get(key) != meta.get(key):
-                raise DataError(f"{self.path}: made with other {key} than this map "
+                raise DataError(f"{self.path}: made with another {WHAT[key]} than this map "
                                 f"({_diff(self.meta.get(key), meta.get(key))}); use another --out")
         old, new = self.meta.get("fmu", {}).get("guid"), meta["fmu"]["guid"]
         if old != new:

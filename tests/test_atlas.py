@@ -1,0 +1,335 @@
+"""The gait atlas: grids, early settling, the store, resume, and the execution paths agree.
+
+The maps are small (2-8 rows of 7 cells). Agreement is checked between independent
+computations: an atlas row against `pvpdw sweep`, early settling against the fixed transient,
+a resumed store after kill -9 against an uninterrupted one, and the serial, LocalCluster and
+real-cluster (`dask scheduler` + `dask worker` processes) maps against each other, bit for bit.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pvpdw_cosim.atlas import settle as settle_mod
+from pvpdw_cosim.atlas.grid import Settings, parse_grid
+from pvpdw_cosim.atlas.run import origin_state, run_atlas
+from pvpdw_cosim.atlas.store import TIMING, Store, load, lock
+from pvpdw_cosim.cli import main
+from pvpdw_cosim.errors import Busy, DataError, InputError
+
+L_T = "l_T=0.1:0.4:7"          # through the first doublings to the fall (R about 0.3)
+R2 = "R=0.28,0.32"
+
+
+def _same(a, b) -> list[str]:
+    """Names of the data variables (timings aside) that differ between two atlases."""
+    bad = [v for v in a.data_vars if v not in TIMING
+           and not np.array_equal(a[v].values, b[v].values, equal_nan=a[v].dtype.kind == "f")]
+    bad += [c for c in a.coords if not np.array_equal(a[c].values, b[c].values)]
+    return bad
+
+
+def _map(tmp_path, name, grids=(L_T, R2), settings=None, **kw):
+    grid = parse_grid(list(grids), settings=settings or Settings())
+    out = tmp_path / name
+    summary = run_atlas(grid, out, progress=False, report=lambda s: None,
+                        **({"serial": True} | kw))
+    return grid, out, summary
+
+
+@pytest.fixture(scope="module")
+def early(tmp_path_factory, fmu_path):
+    """The small map with early settling, serial."""
+    return _map(tmp_path_factory.mktemp("early"), "early", fmu_path=fmu_path)
+
+
+# ---------------------------------------------------------------------------- grids
+@pytest.mark.parametrize("args, problem", [
+    (["--grid", "l_T=", "--grid", R2], "expects NAME=START:STOP:N"),
+    (["--grid", "l_T=0.1", "--grid", R2], "at least two values"),
+    (["--grid", "l_T=0.1:0.4:1", "--grid", R2], "N must be at least 2"),
+    (["--grid", "l_T=0.1:0.4:x", "--grid", R2], "not a whole number"),
+    (["--grid", "l_T=0.1:0.1:3", "--grid", R2], "START and STOP are both"),
+    (["--grid", "l_T=0.1,0.3,0.2", "--grid", R2], "strictly increasing or decreasing"),
+    (["--grid", "l_T=0.1,0.1", "--grid", R2], "given twice"),
+    (["--grid", "foo=0:1:3", "--grid", R2], "unknown parameter 'foo'"),
+    (["--grid", "tol=1e-8,1e-9", "--grid", R2], "only robot parameters"),
+    (["--grid", L_T, "--grid", "l_T=0:1:3"], "--grid l_T is given twice"),
+    (["--grid", L_T], "at least two parameters"),
+    (["--grid", L_T, "--grid", R2, "--set", "R=0.3"], "cannot also be --set"),
+    (["--grid", L_T, "--grid", "R=0.3,1.2"], "R = 1.2"),
+    (["--grid", L_T, "--grid", R2, "--along", "m"], "--along m"),
+])
+def test_bad_grids_give_one_line_errors(tmp_path, capsys, args, problem):
+    out = tmp_path / "never"
+    assert main(["atlas", *args, "--out", str(out), "--serial", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pvpdw: error: ") and problem in err[0], err
+    assert not out.exists()
+
+
+def test_grid_values_are_the_sweep_values():
+    """START:STOP:N values are rounded as a sweep's, so they are the same floats."""
+    from pvpdw_cosim.steady.sweep import SweepSpec
+    g = parse_grid([L_T, "R=0.45:0.15:4"])
+    assert list(g.axis("l_T").values) == SweepSpec("l_T", 0.1, 0.4, 0.05).values()
+    assert g.axis("R").values == (0.45, 0.35, 0.25, 0.15)
+    assert (g.along, g.n_rows, g.n_cells) == ("l_T", 4, 28)
+
+
+def test_snake_order_visits_each_row_once_by_neighbours():
+    g = parse_grid(["l_T=0:0.2:3", "R=0.2:0.3:3", "phi=0.01,0.012", "m_T=9,10,11"])
+    order = g.row_order()
+    assert sorted(order) == sorted(set(order)) and len(order) == 3 * 2 * 3
+    steps = [sum(abs(a - b) for a, b in zip(p, q, strict=True))
+             for p, q in zip(order, order[1:], strict=False)]
+    assert steps == [1] * (len(order) - 1)
+
+
+def test_cli_defaults_agree_with_the_settings():
+    from pvpdw_cosim.cli import atlas as cli
+    s = Settings()
+    ours = (s.tol, s.period_tol, s.settle_tol, s.max_transient, s.record, s.record_cycles)
+    assert ours == (cli.SIM_TOL, cli.PERIOD_TOL, cli.SETTLE_TOL, cli.MAX_TRANSIENT, cli.RECORD,
+                    cli.RECORD_CYCLES)
+
+
+# ---------------------------------------------------------------------------- early settling
+def _sequence(n, lam, amp, cycle=((0.0,) * 4,)):
+    """x_i = cycle point (i mod k) + amp lam^i (1, -1, 0.5, 2): a linear transient."""
+    c = np.array(cycle, float)
+    v = np.array([1.0, -1.0, 0.5, 2.0])
+    return [tuple(c[i % len(c)] + amp * lam ** i * v) for i in range(n)]
+
+
+def test_settling_sees_through_a_slowly_converging_flip():
+    """Multiplier -0.99999: x_(i+2) - x_i is 2e-11, under the tolerance, yet the 1-cycle is
+    1e-6 away; a difference test would call it settled, the ratio estimate does not."""
+    xs = _sequence(80, -0.99999, 1e-6)
+    assert np.abs(np.subtract(xs[-1], xs[-3])).max() < 1e-10
+    assert settle_mod.check(xs, 1e-10)[0] is None
+
+
+def test_settling_finds_the_cycle_only_once_converged():
+    two = ((0.1, 0.2, 0.3, 0.4), (0.1 + 1e-4, 0.2, 0.3, 0.4))
+    assert settle_mod.check(_sequence(60, 0.5, 1e-3, two), 1e-10)[0] == 2
+    assert settle_mod.check(_sequence(20, 0.5, 1e-3, two), 1e-10)[0] is None   # 1e-9 away
+    assert settle_mod.check(_sequence(60, -0.5, 1e-3), 1e-10)[0] == 1
+    assert settle_mod.check(_sequence(30, -1.5, 1e-12), 1e-10)[0] is None     # leaving a cycle
+
+
+def test_early_settling_gives_the_fixed_transients_classes_and_cycle_values(tmp_path, early, fmu_path):
+    """The same map with the sweep's fixed 300 + 32 steps: same classes, cycle values to 1e-8,
+    far fewer steps."""
+    _, out, s_early = early
+    _, fixed_out, s_fixed = _map(tmp_path, "fixed", settings=Settings(early=False), fmu_path=fmu_path)
+    a, b = load(out), load(fixed_out)
+    assert np.array_equal(a.period.values, b.period.values)
+    assert {1, 2, -1} <= set(a.period.values.ravel().tolist())   # the map crosses doublings and falls
+    for v in ("speed", "SR", "step_period", "dX", "cycle_time", "alpha", "state"):
+        assert np.allclose(a[v].values, b[v].values, rtol=0, atol=1e-8, equal_nan=True), v
+    assert (b.steps_simulated.values[b.period.values >= 0] == 332).all()
+    assert s_early.steps < 0.6 * s_fixed.steps
+
+
+def test_an_atlas_row_equals_pvpdw_sweep(tmp_path, early):
+    """Row R = 0.32 against `pvpdw sweep` of l_T from the row's start state: same classes,
+    the cycle's alphas to 1e-9."""
+    from pvpdw_cosim.records import read_records
+    grid, out, _ = early
+    ds = load(out)
+    row = ds.sel(R=0.32)
+    start = ",".join(repr(float(v)) for v in row.start.values)
+    assert main(["sweep", "--param", "l_T", "--from", "0.1", "--to", "0.4", "--step", "0.05",
+                 "--set", "R=0.32", f"--state={start}", "--continue-after-fall", "--jobs", "1",
+                 "--out", str(tmp_path), "--quiet"]) == 0
+    (data,) = tmp_path.glob("*.jsonl")
+    records = read_records(data)
+    assert [r["value"] for r in records] == list(row.l_T.values)
+    for j, r in enumerate(records):
+        cell = row.isel(l_T=j)
+        code = -1 if r["fell"] else (r["period"] or 0)
+        assert int(cell.period) == code
+        if code > 0:
+            alphas = r["steps"]["alpha"][-code:]
+            assert np.allclose(cell.alpha.values[:code], alphas, rtol=0, atol=1e-9)
+            assert np.isnan(cell.alpha.values[code:]).all()
+
+
+# ---------------------------------------------------------------------------- the store
+def test_store_layout_and_attributes(early, fmu_path):
+    from pvpdw_cosim.records import fmu_info
+    grid, out, summary = early
+    ds = load(out)
+    assert ds.period.dims == ("l_T", "R") and ds.alpha.dims == ("l_T", "R", "step")
+    assert ds.period.dtype == np.int8 and (ds.done.values == 1).all()
+    assert list(ds.R.values) == [0.28, 0.32]
+    assert ds.attrs["fmu"]["guid"] == fmu_info(fmu_path)["guid"]
+    assert ds.attrs["params"]["m_T"] == 10.0 and "l_T" not in ds.attrs["params"]
+    assert ds.attrs["origin"]["source"] == "collocation"
+    assert {"fmpy", "dask", "xarray", "zarr"} <= set(ds.attrs["versions"])
+    assert (ds.steps_simulated.values >= 0).all() and summary.steps == ds.steps_simulated.values.sum()
+    falls = ds.period.values == -1
+    assert all(r.startswith(("the biped fell", "non-physical")) for r in ds.fall_reason.values[falls])
+    assert np.isnan(ds.speed.values[falls]).all() and not np.isnan(ds.speed.values[~falls]).any()
+
+
+def test_resume_refuses_another_map_or_fmu(tmp_path, early, fmu_path):
+    grid, out, _ = early
+    with pytest.raises(InputError, match="exists; add --resume"):
+        run_atlas(grid, out, serial=True, progress=False, fmu_path=fmu_path)
+    other = parse_grid([L_T, R2], ["m_T=11"])
+    with pytest.raises(DataError, match="made with another grid, fixed parameters"):
+        run_atlas(other, out, resume=True, serial=True, progress=False, fmu_path=fmu_path)
+    copy = tmp_path / "copy"
+    _map(tmp_path, "copy", fmu_path=fmu_path)
+    attrs = json.loads((copy / ".zattrs").read_text())
+    attrs["fmu"]["guid"] = "{00000000-0000-0000-0000-000000000000}"
+    (copy / ".zattrs").write_text(json.dumps(attrs))
+    with pytest.raises(DataError, match="made with FMU"):
+        run_atlas(grid, copy, resume=True, serial=True, progress=False, fmu_path=fmu_path)
+    again = run_atlas(grid, out, resume=True, serial=True, progress=False, fmu_path=fmu_path)
+    assert again.rows_computed == 0 and again.rows_before == grid.n_rows
+
+
+def test_a_second_writer_is_busy(early, fmu_path):
+    grid, out, _ = early
+    with lock(out), pytest.raises(Busy, match="another pvpdw atlas"):
+        run_atlas(grid, out, resume=True, serial=True, progress=False, fmu_path=fmu_path)
+
+
+def test_resume_after_kill_9_gives_the_same_store(tmp_path, fmu_path):
+    """A map killed (SIGKILL) after some rows; --resume completes it into the store an
+    uninterrupted run makes, bit for bit."""
+    grids = ["l_T=0.1:0.4:7", "R=0.24:0.36:8"]
+    grid = parse_grid(grids)
+    start = origin_state(grid, fmu_path)["state"]
+    args = [a for g in grids for a in ("--grid", g)] + [
+        "--start=" + ",".join(repr(v) for v in start), "--serial", "--quiet", "--fixed-transient"]
+    killed = tmp_path / "killed"
+    env = os.environ | {"PVPDW_CACHE": str(Path(fmu_path).parent.parent)}
+    proc = subprocess.Popen([sys.executable, "-m", "pvpdw_cosim.cli", "atlas", *args, "--out", str(killed)],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (killed / ".zmetadata").exists() and Store(killed).done().sum() >= 2:
+                break
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    rows_at_kill = int(Store(killed).done().sum())
+    assert 2 <= rows_at_kill < grid.n_rows, (rows_at_kill, proc.stderr.read().decode()[-500:])
+    assert main(["atlas", *args, "--out", str(killed), "--resume"]) == 0
+    assert main(["atlas", *args, "--out", str(tmp_path / "whole")]) == 0
+    assert not _same(load(killed), load(tmp_path / "whole"))
+
+
+# ---------------------------------------------------------------------------- Dask
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait(10)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A real Dask cluster on localhost: `dask scheduler` and two `dask worker` processes
+    (one thread each, no nanny, so a killed worker stays dead). The workers' PVPDW_CACHE is
+    an empty folder: they get the FMU from the client, not from a file."""
+    dask = str(Path(sys.executable).with_name("dask"))
+    tmp = tmp_path_factory.mktemp("cluster")
+    cache = tmp / "worker-cache"
+    cache.mkdir()
+    env = os.environ | {"PVPDW_CACHE": str(cache)}
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              env=env, cwd=tmp)]
+    try:
+        from distributed import Client
+        line = b""
+        deadline = time.monotonic() + 30
+        while b"Scheduler at" not in line and time.monotonic() < deadline:
+            line = procs[0].stderr.readline()
+            assert line or procs[0].poll() is None, "dask scheduler ended"
+        assert address.encode() in line, line
+        threading.Thread(target=procs[0].stderr.read, daemon=True).start()   # keep the pipe drained
+        for i in range(2):
+            procs.append(subprocess.Popen(
+                [dask, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                 "--local-directory", str(tmp / f"w{i}"), "--name", f"w{i}"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=tmp))
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield {"address": address, "workers": procs[1:], "cache": cache}
+    finally:
+        for p in reversed(procs):
+            _stop(p)
+
+
+def test_serial_localcluster_and_real_cluster_maps_are_identical(tmp_path, early, cluster, fmu_path):
+    """The map on `dask scheduler` + two `dask worker` processes and on a LocalCluster of two
+    workers equals the serial map to the bit; the workers built no FMU of their own."""
+    _, serial_out, _ = early
+    _, real, s_real = _map(tmp_path, "real", serial=False, scheduler=cluster["address"], fmu_path=fmu_path)
+    _, local, s_local = _map(tmp_path, "local", serial=False, workers=2, fmu_path=fmu_path)
+    assert s_real.where.startswith("dask scheduler") and s_real.workers == 2
+    assert s_local.where.startswith("dask LocalCluster") and s_local.workers == 2
+    a = load(serial_out)
+    assert not _same(a, load(real)) and not _same(a, load(local))
+    assert not any(cluster["cache"].iterdir())
+
+
+def test_a_worker_killed_mid_map_loses_nothing(tmp_path, cluster, fmu_path):
+    """kill -9 of one of the two workers after the first rows: Dask reruns its tasks on the
+    other, and the map equals the serial one."""
+    grids = ["l_T=0.1:0.4:7", "R=0.24:0.36:8"]
+    settings = Settings(early=False)   # slower rows: a window to kill the worker in
+    _, serial_out, _ = _map(tmp_path, "serial", grids, settings, fmu_path=fmu_path)
+    grid = parse_grid(grids, settings=settings)
+    out = tmp_path / "killed"
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            run_atlas(grid, out, scheduler=cluster["address"], progress=False,
+                      report=lambda s: None, fmu_path=fmu_path)
+        except BaseException as e:  # noqa: BLE001 (reported below)
+            errors.append(e)
+
+    t = threading.Thread(target=run)
+    t.start()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and t.is_alive():
+        if (out / ".zmetadata").exists() and Store(out).done().sum() >= 1:
+            break
+        time.sleep(0.01)
+    victim = cluster["workers"][0]
+    victim.send_signal(signal.SIGKILL)
+    victim.wait(10)
+    rows_at_kill = int(Store(out).done().sum())
+    t.join(120)
+    assert not t.is_alive() and not errors, errors
+    assert 1 <= rows_at_kill < grid.n_rows
+    assert not _same(load(serial_out), load(out))
