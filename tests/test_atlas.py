@@ -87,13 +87,21 @@ def test_grid_values_are_the_sweep_values():
     assert (g.along, g.n_rows, g.n_cells) == ("l_T", 4, 28)
 
 
-def test_snake_order_visits_each_row_once_by_neighbours():
+def test_rows_form_a_tree_of_neighbours():
+    """Each row's first cell is seeded by a neighbouring row's, and every row is reached from
+    the first: a tree of depth sum(n - 1), not a chain through all rows."""
     g = parse_grid(["l_T=0:0.2:3", "R=0.2:0.3:3", "phi=0.01,0.012", "m_T=9,10,11"])
-    order = g.row_order()
-    assert sorted(order) == sorted(set(order)) and len(order) == 3 * 2 * 3
-    steps = [sum(abs(a - b) for a, b in zip(p, q, strict=True))
-             for p, q in zip(order, order[1:], strict=False)]
-    assert steps == [1] * (len(order) - 1)
+    rows = g.rows()
+    assert len(set(rows)) == 3 * 2 * 3 and g.parent(rows[0]) is None
+    seen = {rows[0]}
+    for r in rows[1:]:
+        p = g.parent(r)
+        assert p in seen and sum(abs(a - b) for a, b in zip(p, r, strict=True)) == 1
+        seen.add(r)
+
+    def depth(r):
+        return 0 if g.parent(r) is None else 1 + depth(g.parent(r))
+    assert max(depth(r) for r in rows) == (3 - 1) + (2 - 1) + (3 - 1)
 
 
 def test_cli_defaults_agree_with_the_settings():
@@ -333,3 +341,19 @@ def test_a_worker_killed_mid_map_loses_nothing(tmp_path, cluster, fmu_path):
     assert not t.is_alive() and not errors, errors
     assert 1 <= rows_at_kill < grid.n_rows
     assert not _same(load(serial_out), load(out))
+
+
+def test_seed_segments_follow_the_lines_of_the_tree():
+    from pvpdw_cosim.atlas.run import seed_segments
+    g = parse_grid(["l_T=0:0.2:3", "R=0.2:0.3:20", "phi=0.01,0.012,0.014"])
+    rows = g.rows()
+    segs = seed_segments(g, rows, size=8)
+    assert sorted(r for s in segs for r in s) == sorted(rows)
+    for s in segs:
+        assert len(s) <= 8 and all(g.parent(b) == a for a, b in zip(s, s[1:], strict=False))
+    # the R line from the root: 19 rows after it in runs of 8, 8, 3
+    along_r = [s for s in segs if all(r[1] == 0 for r in s) and s[0] != (0, 0)]
+    assert [len(s) for s in along_r] == [8, 8, 3]
+    # with rows 5 and 6 of that line done, the line restarts after them
+    todo = [r for r in rows if r not in ((5, 0), (6, 0))]
+    assert next(s for s in seed_segments(g, todo) if s[0] == (7, 0))[:2] == [(7, 0), (8, 0)]

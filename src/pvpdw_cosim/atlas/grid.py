@@ -182,10 +182,21 @@ class Grid:
     def n_cells(self) -> int:
         return math.prod(self.shape)
 
-    def row_order(self) -> list[tuple[int, ...]]:
-        """Row indices (over `row_axes`) in a snake order: each row is a neighbour of the one
-        before it (one index changes by one), so a row can start from its predecessor."""
-        return snake([len(a) for a in self.row_axes])
+    def rows(self) -> list[tuple[int, ...]]:
+        """All row indices (over `row_axes`), each after its parent (lexicographic order)."""
+        return list(itertools.product(*[range(len(a)) for a in self.row_axes]))
+
+    @staticmethod
+    def parent(row: Sequence[int]) -> tuple[int, ...] | None:
+        """The row whose first cell seeds this row's first cell: the last nonzero index one
+        lower. A neighbour (one index differs by one); the rows form a tree rooted at
+        (0, ..., 0) of depth sum(n - 1), so with several row axes many rows can start at once."""
+        row = tuple(row)
+        nonzero = [i for i, v in enumerate(row) if v]
+        if not nonzero:
+            return None
+        j = nonzero[-1]
+        return row[:j] + (row[j] - 1,) + row[j + 1:]
 
     def row_params(self, row: Sequence[int]) -> dict[str, float]:
         """The fixed parameters and the row's values of the row axes."""
@@ -208,18 +219,6 @@ class Grid:
     def from_dict(cls, d: Mapping) -> Grid:
         return cls(tuple(Axis(n, tuple(v)) for n, v in d["axes"].items()), d["fixed"], d["along"],
                    Settings(**d["settings"]))
-
-
-def snake(sizes: Sequence[int]) -> list[tuple[int, ...]]:
-    """All indices of a box of `sizes`, consecutive ones differing by one in one place (the
-    last index runs fastest, back and forth)."""
-    if not sizes:
-        return [()]
-    out: list[tuple[int, ...]] = []
-    inner = snake(sizes[1:])
-    for i in range(sizes[0]):
-        out += [(i, *t) for t in (inner if i % 2 == 0 else reversed(inner))]
-    return out
 
 
 def parse_grid(grids: Iterable[str] | None, sets: Iterable[str] | None = None,

@@ -1,22 +1,27 @@
 """Compute an atlas: plan the rows, run them (in this process or on Dask), write them.
 
 **Seeding.** A row carries the state along its axis as a sweep does; its first cell needs a
-start. Rows are taken in a snake order (grid.row_order: each row a neighbour of the one
-before), and the first cell of each row starts from the settled state of the first cell of
-the row before it: the first cells form a chain, itself a sweep along the other axes, and the
-chain's head (the grid's first cell) starts on the collocation solver's 1-period gait there
-(`periodic.solve_periodic_gait`). So every row depends only on the chain up to it, never on
-another row's other cells, and the dependency is explicit: on Dask a seed task per row (one
-cell) takes the previous seed's result, and the row task takes its seed. The chain costs one
-cell per row, runs first (higher priority), and is the same however the rows are spread over
-workers, so the serial, LocalCluster and cluster maps are identical, and a rerun after a lost
-worker recomputes the same values. The head cell walks the full fixed transient: it starts on
-a gait that may be unstable, where an early stop could take the unstable cycle for settled.
-On resume the chain restarts from the stored first cells of the rows already done.
+start. The first cell of each row starts from the settled state of the first cell of a
+neighbouring row, its parent (`Grid.parent`: one row index lower by one), and the root (the
+grid's first cell) starts on the collocation solver's 1-period gait there
+(`periodic.solve_periodic_gait`). The first cells form a tree, itself a set of sweeps along
+the row axes, of depth sum(n - 1): a chain for a 2-D map, many branches at once for 3-D. A
+row depends only on the first cells on its path to the root, never on another row's other
+cells, and only through values: a row is computed from its seed's result, so the serial,
+LocalCluster and cluster maps are identical, and a rerun after a lost worker recomputes the
+same values. The root cell walks the full fixed transient: it starts on a gait that may be
+unstable, where an early stop could take the unstable cycle for settled. On resume the
+seeds of the missing rows come from the stored first cells of the rows already done.
+
+**Scheduling on Dask.** Seeds (one cell) and rows are separate tasks without Dask
+dependencies: the client submits a row task with its seed's result as a value, and the
+seeds of the children at once. So Dask spreads the rows freely over the workers (a row task
+that depended on a seed future would be placed where that seed ran, on one worker), and
+seeds have the higher priority, so a worker that frees up keeps the tree growing first.
 
 **The FMU on the workers.** The client sends the FMU's bytes once, in a worker plugin
-(`FMUPlugin`); each worker writes them to its own temporary folder and keeps one Simulator
-(one per worker thread): workers need no file system shared with the client.
+(`atlas.worker.FMUPlugin`); each worker writes them to its own temporary folder and keeps
+one Simulator (one per worker thread): workers need no file system shared with the client.
 
 **Writing.** Only the client writes: each row as it completes (atlas.store).
 """
@@ -80,30 +85,61 @@ def origin_state(grid: Grid, fmu_path: str | Path, start: Sequence[float] | None
 
 # ---------------------------------------------------------------------------- the plan
 @dataclass
-class Planned:
-    """A row to compute: its index, and its first cell's start state (None: the carry of the
-    row planned before it)."""
+class Plan:
+    """The rows to compute (each after its parent) and the known seeds: for a done row, or
+    the root's origin, the state its children's first cells start from."""
 
-    row: tuple[int, ...]
-    start: tuple[float, ...] | None
-    head: bool           # the chain's head: the full fixed transient
+    todo: list[tuple[int, ...]]
+    carries: dict[tuple[int, ...], tuple[float, ...]]
+    origin: tuple[float, ...]
+
+    def start(self, grid: Grid, row: tuple[int, ...]) -> tuple[float, ...] | None:
+        """Where the first cell of `row` starts, if known yet."""
+        parent = grid.parent(row)
+        return self.origin if parent is None else self.carries.get(parent)
 
 
-def plan(grid: Grid, store: Store, origin: Sequence[float]) -> list[Planned]:
-    """The rows not done yet, in chain order, each with where its first cell starts."""
+def plan(grid: Grid, store: Store, origin: Sequence[float]) -> Plan:
+    """The rows not done yet and the carries of the rows done (from their stored first cells:
+    the end state, or after a fall the state the cell started from)."""
     done = store.done()
     first = store.first_cells() if done.any() else None
-    carry: tuple[float, ...] | None = tuple(float(v) for v in origin)
-    out = []
-    for pos, row in enumerate(grid.row_order()):
+    todo, carries = [], {}
+    for row in grid.rows():
         if done[row]:
             assert first is not None
             src = first["start"][row] if first["period"][row] == FALL else first["state"][row]
-            carry = tuple(float(v) for v in src)
+            carries[row] = tuple(float(v) for v in src)
         else:
-            out.append(Planned(row, carry, pos == 0))
-            carry = None
+            todo.append(row)
+    return Plan(todo, carries, tuple(float(v) for v in origin))
+
+
+SEGMENT = 8   # first cells per seed task: rows become ready early, at few round trips
+
+
+def seed_segments(grid: Grid, todo: Sequence[tuple[int, ...]],
+                  size: int = SEGMENT) -> list[list[tuple[int, ...]]]:
+    """The rows to compute as runs of at most `size`, each row's parent the one before it
+    (the first row's parent is done, the root, or in another run): one seed task each."""
+    out: list[list[tuple[int, ...]]] = []
+    last: dict[tuple[int, ...], list[tuple[int, ...]]] = {}   # run by its last row
+    for row in todo:   # parents come first
+        parent = grid.parent(row)
+        run = last.get(parent) if parent is not None else None
+        if run is None or run[-1] != parent or len(run) >= size or not _same_line(parent, row):
+            run = [row]
+            out.append(run)
+        else:
+            run.append(row)
+        last[row] = run
     return out
+
+
+def _same_line(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
+    """b continues a's line: b = a one step further along the axis of a's last nonzero index."""
+    j = max((i for i, v in enumerate(a) if v), default=None)
+    return j is not None and b == a[:j] + (a[j] + 1,) + a[j + 1:]
 
 
 def _seed_params(grid: Grid, row: Sequence[int]) -> dict[str, float]:
@@ -191,11 +227,11 @@ def run_atlas(grid: Grid, out: str | Path, *, resume: bool = False, scheduler: s
         else:
             origin = origin_state(grid, fmu_path, start)
             store = Store.create(out, grid, make_meta(grid, info, origin, command))
-        todo = plan(grid, store, origin["state"])
-        summary = Summary(str(out), grid.n_rows, grid.n_rows - len(todo), 0, 0)
+        pl = plan(grid, store, origin["state"])
+        summary = Summary(str(out), grid.n_rows, grid.n_rows - len(pl.todo), 0, 0)
         if max_rows is not None:
-            todo = todo[:max_rows]
-        if not todo:
+            pl.todo = pl.todo[:max_rows]
+        if not pl.todo:
             return summary
         bar: Progress | None = None
 
@@ -204,23 +240,23 @@ def run_atlas(grid: Grid, out: str | Path, *, resume: bool = False, scheduler: s
             bar = Progress(["rows"], [grid.n_rows], enabled=progress, unit="row")
             bar.update(0, summary.rows_before)
 
-        def write(p: Planned, res: Mapping) -> None:
-            store.write_row(p.row, res)
+        def write(row: tuple[int, ...], res: Mapping) -> None:
+            store.write_row(row, res)
             summary.rows_computed += 1
             summary.cells += len(res["period"])
             summary.steps += int(res["steps_simulated"].sum())
             summary.rhs_evaluations += int(res["rhs_evaluations"].sum())
             summary.compute_s += float(res["elapsed"].sum())
             if bar is not None:
-                bar.update(0, summary.rows_before + summary.rows_computed, _brief(grid, p.row, res))
+                bar.update(0, summary.rows_before + summary.rows_computed, _brief(grid, row, res))
 
         try:
             if serial:
                 summary.setup_s = time.perf_counter() - t_setup
                 ready()
-                _run_serial(grid, todo, fmu_path, write, summary)
+                _run_serial(grid, pl, fmu_path, write, summary)
             else:
-                _run_dask(grid, todo, fmu_path, write, summary, scheduler, workers, say, t_setup,
+                _run_dask(grid, pl, fmu_path, write, summary, scheduler, workers, say, t_setup,
                           ready)
         finally:
             if bar is not None:
@@ -228,17 +264,18 @@ def run_atlas(grid: Grid, out: str | Path, *, resume: bool = False, scheduler: s
     return summary
 
 
-def _run_serial(grid: Grid, todo: list[Planned], fmu_path: Path, write, summary: Summary) -> None:
+def _run_serial(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary) -> None:
     from pvpdw_cosim.simulate import Simulator
     values = grid.along_axis.values
     t0 = time.perf_counter()
     with Simulator(fmu_path) as sim:
-        prev = None
-        for p in todo:
-            start = p.start if p.start is not None else prev["carry"]
-            seed = compute_seed(sim, _seed_params(grid, p.row), start, grid.settings, p.head)
-            write(p, compute_row(sim, grid.row_params(p.row), grid.along, values, seed, grid.settings))
-            prev = seed
+        for row in pl.todo:   # parents come first
+            start = pl.start(grid, row)
+            assert start is not None
+            seed = compute_seed(sim, _seed_params(grid, row), start, grid.settings,
+                                grid.parent(row) is None)
+            pl.carries[row] = seed["carry"]
+            write(row, compute_row(sim, grid.row_params(row), grid.along, values, seed, grid.settings))
     summary.wall_s = time.perf_counter() - t0
 
 
@@ -265,7 +302,7 @@ def _start_client(scheduler: str | None, workers: int | None):
     return Client(cluster), cluster
 
 
-def _run_dask(grid: Grid, todo: list[Planned], fmu_path: Path, write, summary: Summary,
+def _run_dask(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary,
               scheduler: str | None, workers: int | None, say: Report, t_setup: float,
               ready: Callable[[], None]) -> None:
     from distributed import as_completed
@@ -274,7 +311,7 @@ def _run_dask(grid: Grid, todo: list[Planned], fmu_path: Path, write, summary: S
     client, cluster = _start_client(scheduler, workers)
     fmu = fmu_path.read_bytes()
     name = "pvpdw-fmu-" + hashlib.sha256(fmu).hexdigest()[:16]
-    futures: list = []
+    live: dict[str, Any] = {}
     try:
         client.register_plugin(FMUPlugin(fmu, name), name=name)
         info = client.scheduler_info()
@@ -284,32 +321,51 @@ def _run_dask(grid: Grid, todo: list[Planned], fmu_path: Path, write, summary: S
             summary.dashboard = client.dashboard_link
             say(f"Dask dashboard: {client.dashboard_link}" + ("" if _has_bokeh() else
                 " (it shows pages once bokeh is installed: pip install bokeh)"))
-        say(f"computing {len(todo)} rows on {summary.where} with {summary.workers} worker threads")
+        say(f"computing {len(pl.todo)} rows on {summary.where} with {summary.workers} worker threads")
         ready()
         token = uuid.uuid4().hex[:12]
         values = list(grid.along_axis.values)
-        rows: dict[Any, Planned] = {}
-        prev = None
-        n = len(todo)
+        order = {row: i for i, row in enumerate(pl.todo)}
+        segments = seed_segments(grid, pl.todo)
+        waiting: dict[tuple[int, ...], list[list[tuple[int, ...]]]] = {}
+        for seg in segments:
+            waiting.setdefault(grid.parent(seg[0]), []).append(seg)   # type: ignore[arg-type]
+        n = len(pl.todo)
         summary.setup_s = time.perf_counter() - t_setup
         t0 = time.perf_counter()
-        for i, p in enumerate(todo):
-            src = p.start if p.start is not None else prev
-            seed = client.submit(seed_task, name, _seed_params(grid, p.row), src, grid.settings,
-                                 p.head, key=f"pvpdw-atlas-seed-{token}-{i}", priority=2 * n - i,
-                                 pure=False)
-            rowf = client.submit(row_task, name, grid.row_params(p.row), grid.along, values, seed,
-                                 grid.settings, key=f"pvpdw-atlas-row-{token}-{i}", priority=n - i,
-                                 pure=False)
-            futures += [seed, rowf]
-            rows[rowf.key] = p
-            prev = seed
-        for fut in as_completed([f for f in futures if f.key in rows]):
-            write(rows[fut.key], fut.result())
+        pending = as_completed()
+
+        def submit_seeds(seg: list[tuple[int, ...]], start: tuple[float, ...]) -> None:
+            i = order[seg[0]]
+            f = client.submit(seed_task, name, [_seed_params(grid, r) for r in seg], start,
+                              grid.settings, grid.parent(seg[0]) is None,
+                              key=f"pvpdw-atlas-seeds-{token}-{i}", priority=2 * n - i, pure=False)
+            live[f.key] = ("seeds", seg, f)
+            pending.add(f)
+
+        for seg in segments:
+            start = pl.start(grid, seg[0])
+            if start is not None:
+                submit_seeds(seg, start)
+        for fut in pending:
+            kind, what, _ = live.pop(fut.key)
+            res = fut.result()
             fut.release()
+            if kind == "row":
+                write(what, res)
+                continue
+            for row, seed in zip(what, res, strict=True):
+                i = order[row]
+                f = client.submit(row_task, name, grid.row_params(row), grid.along, values, seed,
+                                  grid.settings, key=f"pvpdw-atlas-row-{token}-{i}",
+                                  priority=n - i, pure=False)
+                live[f.key] = ("row", row, f)
+                pending.add(f)
+                for seg in waiting.get(row, []):
+                    submit_seeds(seg, seed["carry"])
         summary.wall_s = time.perf_counter() - t0
     finally:
-        for f in futures:
+        for _, _, f in live.values():
             f.cancel()
         with contextlib.suppress(Exception):   # the cluster may be going away (interrupt)
             client.unregister_worker_plugin(name)

@@ -11,7 +11,6 @@ import tempfile
 import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 from distributed import WorkerPlugin, get_worker
 
@@ -53,11 +52,16 @@ def _sim(plugin: str):
     return get_worker().plugins[plugin].simulator()
 
 
-def seed_task(plugin: str, params: Mapping[str, float], prev: Any, settings: Settings,
-              head: bool) -> dict:
-    """A row's first cell; `prev` is a start state or the previous seed's result."""
-    start = prev["carry"] if isinstance(prev, Mapping) else prev
-    return compute_seed(_sim(plugin), params, start, settings, head)
+def seed_task(plugin: str, params: Sequence[Mapping[str, float]], start: Sequence[float],
+              settings: Settings, head: bool) -> list[dict]:
+    """The first cells of a run of rows, each from the one before (the first from `start`;
+    with `head`, the fixed transient: it is the root)."""
+    sim, out = _sim(plugin), []
+    for i, p in enumerate(params):
+        seed = compute_seed(sim, p, start, settings, head and i == 0)
+        out.append(seed)
+        start = seed["carry"]
+    return out
 
 
 def row_task(plugin: str, row_params: Mapping[str, float], along: str, values: Sequence[float],
