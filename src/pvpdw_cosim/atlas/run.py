@@ -49,6 +49,7 @@ from .row import FALL, compute_row, compute_seed
 from .store import Store, exists, lock, make_meta
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}   # see _start_client
 
 
 # ---------------------------------------------------------------------------- the origin
@@ -295,10 +296,13 @@ def _start_client(scheduler: str | None, workers: int | None):
             return Client(scheduler, timeout="20s"), None
         except (OSError, TimeoutError) as e:
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+    import dask
     n = workers or os.cpu_count() or 1
-    # a free port for the dashboard: other LocalClusters on the machine may hold 8787
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+    # a free port for the dashboard (other LocalClusters on the machine may hold 8787), and no
+    # statistical profiler in the workers: sampling the stack every 10 ms costs the cells 8 %
+    with dask.config.set(WORKER_CONFIG):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 

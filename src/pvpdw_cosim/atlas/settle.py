@@ -51,36 +51,26 @@ def check(states: Sequence[Sequence[float]], settle_tol: float) -> tuple[int | N
     """(k, gap): the smallest settled period k of the post-impact states (None if none) and,
     when none, the number of steps until the next check is worth making."""
     n = len(states)
-    x = np.asarray(states[-TAIL:], dtype=float)
-    if len(x) < TAIL:   # pad at the front; the k that would read the padding are masked below
-        x = np.vstack([np.full((TAIL - len(x), x.shape[1]), np.nan), x])
-    a = x[_IDX]                                      # (k, block, position, component)
-    b = x[_IDX - _K[:, None, None]]
-    D = np.abs(a - b).max(axis=(2, 3))               # (k, block)
-    valid = n >= (BLOCKS + 1) * _K
-    gap = 8
+    kmax = min(MAX_PERIOD, n // (BLOCKS + 1))   # k needs (BLOCKS + 1) k states
+    if kmax < 1:
+        return None, max(BLOCKS + 1 - n, 1)
+    x = np.array(states[-TAIL:], dtype=float)
+    idx = _IDX[:kmax] - (TAIL - len(x))
+    D = np.abs(x[idx] - x[idx - _K[:kmax, None, None]]).max(axis=(2, 3))   # (k, block)
+    d0 = D[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.max(D[:, :-1] / D[:, 1:], axis=1)
-        est = D[:, 0] * r / (1.0 - r)
-    for k in range(1, MAX_PERIOD + 1):
-        if not valid[k - 1]:
-            break
-        d0, rk, ek = D[k - 1, 0], r[k - 1], est[k - 1]
-        if not math.isfinite(d0):
-            continue
-        if d0 < NOISE * settle_tol or (rk < 1.0 and d0 < settle_tol and ek < settle_tol):
-            return k, 0
+        est = d0 * r / (1.0 - r)
+        settled = (d0 < NOISE * settle_tol) | ((r < 1.0) & (d0 < settle_tol) & (est < settle_tol))
+    hit = np.flatnonzero(settled)
+    if hit.size:
+        return int(hit[0]) + 1, 0
     # steps until the best contracting k is predicted to pass (the estimate shrinks by r per k steps)
-    best = math.inf
-    for k in range(1, MAX_PERIOD + 1):
-        if not valid[k - 1]:
-            break
-        rk, ek = r[k - 1], est[k - 1]
-        target = max(ek, D[k - 1, 0])
-        if math.isfinite(target) and 0.0 < rk < 1.0 and target > 0.0:
-            best = min(best, k * math.log(settle_tol / target) / math.log(rk))
-    if math.isfinite(best):
-        gap = int(math.ceil(best))
+    target = np.maximum(est, d0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        good = (r > 0.0) & (r < 1.0) & (target > 0.0) & np.isfinite(target)
+        steps = _K[:kmax][good] * np.log(settle_tol / target[good]) / np.log(r[good])
+    gap = int(math.ceil(steps.min())) if steps.size else 8
     return None, min(max(gap, 1), MAX_GAP)
 
 
