@@ -357,3 +357,25 @@ def test_seed_segments_follow_the_lines_of_the_tree():
     # with rows 5 and 6 of that line done, the line restarts after them
     todo = [r for r in rows if r not in ((5, 0), (6, 0))]
     assert next(s for s in seed_segments(g, todo) if s[0] == (7, 0))[:2] == [(7, 0), (8, 0)]
+
+
+# ---------------------------------------------------------------------------- figures
+def test_atlas_plot_draws_the_classes_and_the_curves(tmp_path, early, capsys):
+    from pvpdw_cosim.plots.atlas import CLASSES, class_codes, plot_atlas
+    _, out, _ = early
+    ds = load(out)
+    curve = tmp_path / "flip.csv"
+    curve.write_text("curve,l_T,R\n0,0.18,0.28\n0,0.2,0.32\n1,0.3,0.28\n1,0.33,0.32\n")
+    fig = plot_atlas(ds, curves=[curve])
+    mesh = fig.axes[0].collections[0]
+    codes = [c for c, _, _ in CLASSES]
+    shown = np.asarray(mesh.get_array()).reshape(ds.R.size, ds.l_T.size)
+    expected = np.searchsorted(codes, class_codes(ds.period.transpose("R", "l_T").values))
+    assert np.array_equal(shown, expected)
+    lines = fig.axes[0].get_lines()
+    assert [list(ln.get_xdata()) for ln in lines] == [[0.18, 0.2], [0.3, 0.33]]
+    png = tmp_path / "atlas.png"
+    assert main(["atlas-plot", str(out), "--out", str(png), "--curves", str(curve)]) == 0
+    assert png.stat().st_size > 10_000
+    assert main(["atlas-plot", str(out), "--x", "m_T"]) == 2
+    assert "m_T is not a parameter of this atlas" in capsys.readouterr().err

@@ -65,6 +65,9 @@ def _timed(grids: list[str], settings: Settings, out: Path, **kw) -> dict:
             "rhs_per_step": round(s.rhs_evaluations / max(s.steps, 1), 1),
             "us_per_step_in_cells": round(1e6 * s.compute_s / max(s.steps, 1), 1),
             "per_row_overhead_s": None if s.per_row_overhead_s is None else round(s.per_row_overhead_s, 4),
+            # the share of the workers' wall time spent inside cells (the rest: idle, Dask,
+            # writing); robust to the machine's load, unlike the wall times
+            "busy_fraction": round(s.compute_s / (s.workers * s.wall_s), 3) if s.wall_s else None,
             "load_before": load_before, "load_after": _load()}
 
 
@@ -98,6 +101,9 @@ def bench_atlas(n: int = 100, workers: int = 2, fixed: bool = False,
     out["efficiency_1_to_n_total"] = round(out["workers_1"]["total_s"] /
                                            (workers * out[f"workers_{workers}"]["total_s"]), 3)
     out["serial_over_1_worker"] = round(out["serial"]["map_s"] / w1, 3) if w1 else None
+    # CPU seconds of the whole map on 1 and on n workers: parallel work that costs no more CPU
+    # and keeps the workers busy scales on an idle machine (efficiency ~ busy x this ratio)
+    out["cpu_ratio_1_to_n"] = round(out["workers_1"]["cpu_s"] / out[f"workers_{workers}"]["cpu_s"], 3)
     out["steps_per_cell_early"] = out["serial"]["steps_per_cell"]
     out["steps_per_cell_fixed"] = out["fixed_serial"]["steps_per_cell"] if fixed else FIXED_STEPS
     out["target_60s_met"] = out[f"workers_{workers}"]["total_s"] <= 60.0
