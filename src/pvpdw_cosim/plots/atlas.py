@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from matplotlib import patheffects
 from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.patches import Patch
 
@@ -118,9 +119,12 @@ def plot_atlas(ds, x: str | None = None, y: str | None = None,
         fig.colorbar(mesh, ax=ax, label=title)
         ax.set_title(title + " (dark: no gait)")
     lines = read_curves(curves, x, y) if curves else []
+    styles = ["-", "--", ":", "-."]
+    halo = [patheffects.withStroke(linewidth=3.2, foreground="black")]
     for ax in axes:
-        for label, cx, cy in lines:
-            ax.plot(cx, cy, lw=1.4, label=label)
+        for i, (label, cx, cy) in enumerate(lines):
+            ax.plot(cx, cy, color="white", lw=1.6, ls=styles[i % len(styles)], label=label,
+                    path_effects=halo)
         ax.set_xlabel(x)
         ax.set_ylabel(y)
         ax.set_xlim(X.min(), X.max())
