@@ -296,17 +296,39 @@ def cluster(tmp_path_factory):
             _stop(p)
 
 
-def test_serial_localcluster_and_real_cluster_maps_are_identical(tmp_path, early, cluster, fmu_path):
-    """The map on `dask scheduler` + two `dask worker` processes and on a LocalCluster of two
-    workers equals the serial map to the bit; the workers built no FMU of their own."""
+def test_serial_localcluster_and_real_cluster_maps_are_identical(tmp_path, early, cluster, fmu_path,
+                                                                monkeypatch):
+    """The map on `dask scheduler` + two `dask worker` processes (found through
+    DASK_SCHEDULER_ADDRESS) and on a LocalCluster of two workers equals the serial map to the
+    bit; the workers built no FMU of their own."""
     _, serial_out, _ = early
-    _, real, s_real = _map(tmp_path, "real", serial=False, scheduler=cluster["address"], fmu_path=fmu_path)
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster["address"])
+    _, real, s_real = _map(tmp_path, "real", serial=False, fmu_path=fmu_path)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS")
     _, local, s_local = _map(tmp_path, "local", serial=False, workers=2, fmu_path=fmu_path)
     assert s_real.where.startswith("dask scheduler") and s_real.workers == 2
     assert s_local.where.startswith("dask LocalCluster") and s_local.workers == 2
     a = load(serial_out)
     assert not _same(a, load(real)) and not _same(a, load(local))
     assert not any(cluster["cache"].iterdir())
+
+
+def test_a_3d_map_on_the_cluster_holds_the_2d_map_as_its_first_slice(tmp_path, early, cluster, fmu_path,
+                                                                     capsys):
+    """l_T x R x phi: its phi = 0.01 slice is seeded through the same first cells as the 2-D
+    map (phi's default is 0.01), so it is that map to the bit; the other slice is another map."""
+    _, flat, _ = early
+    _, out, s = _map(tmp_path, "cube", (L_T, R2, "phi=0.01,0.014"), serial=False,
+                     scheduler=cluster["address"], fmu_path=fmu_path)
+    assert s.rows_computed == 4
+    cube, plane = load(out), load(flat)
+    assert cube.period.dims == ("l_T", "R", "phi") and cube.start.dims == ("R", "phi", "component")
+    first = cube.isel(phi=0).drop_vars("phi")
+    assert not _same(plane[list(plane.data_vars)], first[list(plane.data_vars)])
+    assert not np.array_equal(cube.speed.isel(phi=1).values, plane.speed.values, equal_nan=True)
+    assert main(["atlas-plot", str(out), "--out", str(tmp_path / "p.png")]) == 2
+    assert "give --at phi=VALUE" in capsys.readouterr().err
+    assert main(["atlas-plot", str(out), "--at", "phi=0.014", "--out", str(tmp_path / "p.png")]) == 0
 
 
 def test_a_worker_killed_mid_map_loses_nothing(tmp_path, cluster, fmu_path):
