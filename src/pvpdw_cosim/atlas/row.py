@@ -87,7 +87,9 @@ def compute_cell(sim, params: Mapping[str, float], start: Sequence[float], setti
         return _result(p, g.steps, g.period, g.spread, g.fell, g.reason, g.n_steps,
                        s.max_transient, g.state, int(_counters(sim)[0]), time.perf_counter() - t0)
     rule = Settler(s.settle_tol, s.max_transient, s.record, s.record_cycles)
-    r = sim.run(n_steps=s.max_transient + s.record, state=start, params=p, tol=s.tol, stop=rule)
+    # the rule stops the run; the bound leaves room for the cycles after a late settling
+    bound = s.max_transient + max(s.record, (s.record_cycles + 1) * MAX_PERIOD)
+    r = sim.run(n_steps=bound, state=start, params=p, tol=s.tol, stop=rule)
     rhs = int(_counters(sim)[0])
     n = len(r.steps)
     if r.fell:

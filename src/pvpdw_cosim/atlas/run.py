@@ -61,9 +61,10 @@ def _collocation_origin(items: tuple[tuple[str, float], ...]) -> tuple[float, ..
 
 
 def origin_state(grid: Grid, fmu_path: str | Path, start: Sequence[float] | None = None) -> dict:
-    """Where the chain of first cells starts: `start` if given, else the collocation solver's
-    1-period gait at the grid's first cell; if it finds none, the steady gait there reached
-    by continuation from Table I (steady.approach), the sweep's way, once for the map."""
+    """Where the root of the tree of first cells starts: `start` if given, else the
+    collocation solver's 1-period gait at the grid's first cell; if it finds none, the
+    steady gait there reached by continuation from Table I (steady.approach, the sweep's
+    way), once for the map."""
     if start is not None:
         from pvpdw_cosim.params import check_state
         return {"source": "given", "state": list(check_state(start))}
