@@ -69,6 +69,7 @@ def early(tmp_path_factory, fmu_path):
     (["--grid", L_T, "--grid", R2, "--set", "R=0.3"], "cannot also be --set"),
     (["--grid", L_T, "--grid", "R=0.3,1.2"], "R = 1.2"),
     (["--grid", L_T, "--grid", R2, "--along", "m"], "--along m"),
+    (["--grid", L_T, "--grid", R2, "--workers", "2"], "--workers sizes the LocalCluster"),
 ])
 def test_bad_grids_give_one_line_errors(tmp_path, capsys, args, problem):
     out = tmp_path / "never"

@@ -49,6 +49,7 @@ from .row import FALL, compute_row, compute_seed
 from .store import Store, exists, lock, make_meta
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
+WAIT_FOR_WORKERS = 60.0   # seconds a given scheduler may take to have a worker
 WORKER_CONFIG = {"distributed.worker.profile.enabled": False}   # see _start_client
 
 
@@ -213,6 +214,9 @@ def run_atlas(grid: Grid, out: str | Path, *, resume: bool = False, scheduler: s
     out = Path(out)
     if serial and scheduler:
         raise InputError("--serial and --scheduler exclude each other")
+    if workers is not None and (serial or scheduler):
+        raise InputError("--workers sizes the LocalCluster; it has no effect with "
+                         + ("--serial" if serial else "--scheduler"))
     if workers is not None and workers < 1:
         raise InputError(f"--workers must be at least 1, got {workers}")
     scheduler = scheduler or (None if serial else os.environ.get(SCHEDULER_ENV) or None)
@@ -230,11 +234,13 @@ def run_atlas(grid: Grid, out: str | Path, *, resume: bool = False, scheduler: s
             origin = origin_state(grid, fmu_path, start)
             store = Store.create(out, grid, make_meta(grid, info, origin, command))
         pl = plan(grid, store, origin["state"])
-        summary = Summary(str(out), grid.n_rows, grid.n_rows - len(pl.todo), 0, 0)
+        summary = Summary(str(out), grid.n_rows, grid.n_rows - len(pl.todo), 0, 0,
+                          where="nothing left to compute")
         if max_rows is not None:
             pl.todo = pl.todo[:max_rows]
         if not pl.todo:
             return summary
+        summary.where = "serial" if serial else "dask"
         bar: Progress | None = None
 
         def ready() -> None:
@@ -294,9 +300,17 @@ def _start_client(scheduler: str | None, workers: int | None):
     from distributed import Client, LocalCluster
     if scheduler:
         try:
-            return Client(scheduler, timeout="20s"), None
+            client = Client(scheduler, timeout="20s")
         except (OSError, TimeoutError) as e:
             raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+        try:
+            client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS)
+        except TimeoutError:
+            client.close()
+            raise InputError(f"the Dask scheduler at {scheduler} has no workers (waited "
+                             f"{WAIT_FOR_WORKERS:g} s); start some with `dask worker "
+                             f"{scheduler} --nthreads 1`") from None
+        return client, None
     import dask
     n = workers or os.cpu_count() or 1
     # a free port for the dashboard (other LocalClusters on the machine may hold 8787), and no
