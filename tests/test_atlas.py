@@ -151,6 +151,22 @@ def test_early_settling_gives_the_fixed_transients_classes_and_cycle_values(tmp_
     assert s_early.steps < 0.6 * s_fixed.steps
 
 
+def test_early_settling_agrees_with_the_fixed_transient_at_a_flip(tmp_path, fmu_path):
+    """Across the first doubling at R = 0.3 (l_T = 0.1861 by continuation) the transients
+    converge too slowly to settle; early settling must not call them settled 1- or 2-cycles:
+    the classes are the fixed transient's, aperiodic cells included."""
+    grids = ("l_T=0.178:0.194:9", "R=0.3,0.33")
+    _, e_out, _ = _map(tmp_path, "early", grids, fmu_path=fmu_path)
+    _, f_out, _ = _map(tmp_path, "fixed", grids, Settings(early=False), fmu_path=fmu_path)
+    a, b = load(e_out), load(f_out)
+    assert np.array_equal(a.period.values, b.period.values)
+    assert {0, 1, 2} <= set(a.period.values.ravel().tolist())
+    assert (a.steps_simulated.values[a.period.values == 0] == 332).all()   # never settled
+    assert (a.steps_simulated.values < 332).any()
+    for v in ("speed", "SR", "alpha"):
+        assert np.allclose(a[v].values, b[v].values, rtol=0, atol=1e-8, equal_nan=True), v
+
+
 def test_an_atlas_row_equals_pvpdw_sweep(tmp_path, early):
     """Row R = 0.32 against `pvpdw sweep` of l_T from the row's start state: same classes,
     the cycle's alphas to 1e-9."""
