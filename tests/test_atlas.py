@@ -418,3 +418,30 @@ def test_atlas_plot_draws_the_classes_and_the_curves(tmp_path, early, capsys):
     assert png.stat().st_size > 10_000
     assert main(["atlas-plot", str(out), "--x", "m_T"]) == 2
     assert "m_T is not a parameter of this atlas" in capsys.readouterr().err
+
+
+def test_the_worker_plugin_frees_an_fmu_instance_only_when_no_task_uses_it(fmu_path):
+    """Teardown while a (cancelled) task still runs must not free its FMU under it."""
+    from pvpdw_cosim.atlas.worker import FMUPlugin
+    plugin = FMUPlugin(Path(fmu_path).read_bytes(), "test")
+    plugin.setup()
+    inside, release = threading.Event(), threading.Event()
+    seen = {}
+
+    def task():
+        with plugin.use() as sim:
+            inside.set()
+            release.wait(10)
+            seen["steps"] = len(sim.run(n_steps=2).steps)   # the instance still works
+        seen["closed"] = sim.fmu is None
+
+    t = threading.Thread(target=task)
+    t.start()
+    assert inside.wait(30)
+    plugin.teardown()
+    assert plugin.path.exists()           # still in use: nothing freed yet
+    release.set()
+    t.join(30)
+    assert seen == {"steps": 2, "closed": True} and not plugin.dir.exists()
+    with pytest.raises(RuntimeError, match="torn down"), plugin.use():
+        pass

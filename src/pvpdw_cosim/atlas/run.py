@@ -329,7 +329,9 @@ def _run_dask(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary,
     from .worker import FMUPlugin, row_task, seed_task
     client, cluster = _start_client(scheduler, workers)
     fmu = fmu_path.read_bytes()
-    name = "pvpdw-fmu-" + hashlib.sha256(fmu).hexdigest()[:16]
+    token = uuid.uuid4().hex[:12]
+    # one plugin per map: a second map on the same cluster registers and tears down its own
+    name = f"pvpdw-fmu-{hashlib.sha256(fmu).hexdigest()[:12]}-{token}"
     live: dict[str, Any] = {}
     try:
         client.register_plugin(FMUPlugin(fmu, name), name=name)
@@ -342,7 +344,6 @@ def _run_dask(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary,
                 " (it shows pages once bokeh is installed: pip install bokeh)"))
         say(f"computing {len(pl.todo)} rows on {summary.where} with {summary.workers} worker threads")
         ready()
-        token = uuid.uuid4().hex[:12]
         values = list(grid.along_axis.values)
         order = {row: i for i, row in enumerate(pl.todo)}
         segments = seed_segments(grid, pl.todo)
