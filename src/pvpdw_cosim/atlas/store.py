@@ -211,11 +211,14 @@ class Store:
         self.group["done"][row] = 1
 
 
-def _diff(a: Any, b: Any) -> str:
+def _diff(a: Any, b: Any, path: str = "") -> str:
+    """The first difference of two JSON-like values, as 'where: old there, new here'."""
     if isinstance(a, Mapping) and isinstance(b, Mapping):
-        keys = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
-        return "; ".join(f"{k}: {_short(a.get(k))} there, {_short(b.get(k))} here" for k in keys[:3])
-    return f"{_short(a)} there, {_short(b)} here"
+        for k in list(a) + [k for k in b if k not in a]:
+            if a.get(k) != b.get(k):
+                return _diff(a.get(k), b.get(k), f"{path}.{k}" if path else str(k))
+    where = f"{path}: " if path else ""
+    return f"{where}{_short(a)} there, {_short(b)} here"
 
 
 def _short(v: Any) -> str:
