@@ -202,11 +202,6 @@ class Grid:
         """The fixed parameters and the row's values of the row axes."""
         return dict(self.fixed) | {a.name: a.values[i] for a, i in zip(self.row_axes, row, strict=True)}
 
-    def cell_index(self, row: Sequence[int], j: int) -> tuple[int, ...]:
-        """The full index (command-line axis order) of cell j of row `row`."""
-        it = iter(row)
-        return tuple(j if a.name == self.along else next(it) for a in self.axes)
-
     def robot_params(self) -> dict[str, float | bool]:
         """Every robot parameter at the grid's first cell (the grid axes vary from it)."""
         return parameters.robot(self.fixed | {a.name: a.values[0] for a in self.axes})

@@ -78,14 +78,13 @@ class Settler:
     """A `Simulator.run` stop rule: end the transient when `check` passes, then stop after
     `record_cycles` cycles; or, unsettled at `max_transient` steps, after `record` more."""
 
-    def __init__(self, settle_tol: float, max_transient: int, record: int, record_cycles: int,
-                 min_transient: int = 0) -> None:
+    def __init__(self, settle_tol: float, max_transient: int, record: int, record_cycles: int) -> None:
         self.settle_tol, self.max_transient = settle_tol, max_transient
         self.record, self.record_cycles = record, record_cycles
         self.k: int | None = None          # the settled period
         self.settled_at: int | None = None  # steps of the transient
         self.stop_at = max_transient + record
-        self.next_check = max(min_transient, BLOCKS + 1)
+        self.next_check = BLOCKS + 1   # the first k = 1 check needs BLOCKS + 1 states
         self.checks = 0
 
     def __call__(self, steps: Sequence[dict]) -> bool:
