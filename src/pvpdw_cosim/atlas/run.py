@@ -1,0 +1,408 @@
+"""Compute an atlas: plan the rows, run them (in this process or on Dask), write them.
+
+**Seeding.** A row carries the state along its axis as a sweep does; its first cell needs a
+start. The first cell of each row starts from the settled state of the first cell of a
+neighbouring row, its parent (`Grid.parent`: one row index lower by one), and the root (the
+grid's first cell) starts on the collocation solver's 1-period gait there
+(`periodic.solve_periodic_gait`). The first cells form a tree, itself a set of sweeps along
+the row axes, of depth sum(n - 1): a chain for a 2-D map, many branches at once for 3-D. A
+row depends only on the first cells on its path to the root, never on another row's other
+cells, and only through values: a row is computed from its seed's result, so the serial,
+LocalCluster and cluster maps are identical, and a rerun after a lost worker recomputes the
+same values. The root cell walks the full fixed transient: it starts on a gait that may be
+unstable, where an early stop could take the unstable cycle for settled. On resume the
+seeds of the missing rows come from the stored first cells of the rows already done.
+
+**Scheduling on Dask.** Seeds (one cell) and rows are separate tasks without Dask
+dependencies: the client submits a row task with its seed's result as a value, and the
+seeds of the children at once. So Dask spreads the rows freely over the workers (a row task
+that depended on a seed future would be placed where that seed ran, on one worker), and
+seeds have the higher priority, so a worker that frees up keeps the tree growing first.
+
+**The FMU on the workers.** The client sends the FMU's bytes once, in a worker plugin
+(`atlas.worker.FMUPlugin`); each worker writes them to its own temporary folder and keeps
+one Simulator (one per worker thread): workers need no file system shared with the client.
+
+**Writing.** Only the client writes: each row as it completes (atlas.store).
+"""
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import logging
+import os
+import sys
+import time
+import uuid
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pvpdw_cosim.errors import GaitNotFound, InputError
+from pvpdw_cosim.progress import Progress
+from pvpdw_cosim.records import fmu_info
+
+from .grid import Grid
+from .row import FALL, compute_row, compute_seed
+from .store import Store, exists, lock, make_meta
+
+SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
+WAIT_FOR_WORKERS = 60.0   # seconds a given scheduler may take to have a worker
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}   # see _start_client
+
+
+# ---------------------------------------------------------------------------- the origin
+@functools.lru_cache(maxsize=16)
+def _collocation_origin(items: tuple[tuple[str, float], ...]) -> tuple[float, ...]:
+    from pvpdw_cosim.periodic import solve_periodic_gait
+    gait = solve_periodic_gait(1, dict(items))
+    return tuple(float(v) for v in gait.state_plus)
+
+
+def origin_state(grid: Grid, fmu_path: str | Path, start: Sequence[float] | None = None) -> dict:
+    """Where the root of the tree of first cells starts: `start` if given, else the
+    collocation solver's 1-period gait at the grid's first cell; if it finds none, the
+    steady gait there reached by continuation from Table I (steady.approach, the sweep's
+    way), once for the map."""
+    if start is not None:
+        from pvpdw_cosim.params import check_state
+        return {"source": "given", "state": list(check_state(start))}
+    first = grid.fixed | {a.name: a.values[0] for a in grid.axes}
+    try:
+        return {"source": "collocation", "state": list(_collocation_origin(tuple(sorted(first.items()))))}
+    except GaitNotFound as e:
+        note = str(e).splitlines()[0][:200]
+    from pvpdw_cosim.simulate import Simulator
+    from pvpdw_cosim.steady.approach import approach
+    s = grid.settings
+    with Simulator(fmu_path) as sim:
+        g = approach(sim, first, tol=s.tol, period_tol=s.period_tol)
+    if g.fell:
+        raise GaitNotFound(f"no start for the atlas at its first cell ({first}): the collocation "
+                           f"solver found no 1-period gait ({note}) and the continuation from "
+                           f"Table I fell; give --start TH1,TH2,DTH1,DTH2")
+    return {"source": "approach", "state": [float(v) for v in g.state], "note": note}
+
+
+# ---------------------------------------------------------------------------- the plan
+@dataclass
+class Plan:
+    """The rows to compute (each after its parent) and the known seeds: for a done row, or
+    the root's origin, the state its children's first cells start from."""
+
+    todo: list[tuple[int, ...]]
+    carries: dict[tuple[int, ...], tuple[float, ...]]
+    origin: tuple[float, ...]
+
+    def start(self, grid: Grid, row: tuple[int, ...]) -> tuple[float, ...] | None:
+        """Where the first cell of `row` starts, if known yet."""
+        parent = grid.parent(row)
+        return self.origin if parent is None else self.carries.get(parent)
+
+
+def plan(grid: Grid, store: Store, origin: Sequence[float]) -> Plan:
+    """The rows not done yet and the carries of the rows done (from their stored first cells:
+    the end state, or after a fall the state the cell started from)."""
+    done = store.done()
+    first = store.first_cells() if done.any() else None
+    todo, carries = [], {}
+    for row in grid.rows():
+        if done[row]:
+            assert first is not None
+            src = first["start"][row] if first["period"][row] == FALL else first["state"][row]
+            carries[row] = tuple(float(v) for v in src)
+        else:
+            todo.append(row)
+    return Plan(todo, carries, tuple(float(v) for v in origin))
+
+
+SEGMENT = 8   # first cells per seed task: rows become ready early, at few round trips
+
+
+def seed_segments(grid: Grid, todo: Sequence[tuple[int, ...]],
+                  size: int = SEGMENT) -> list[list[tuple[int, ...]]]:
+    """The rows to compute as runs of at most `size`, each row's parent the one before it
+    (the first row's parent is done, the root, or in another run): one seed task each."""
+    out: list[list[tuple[int, ...]]] = []
+    last: dict[tuple[int, ...], list[tuple[int, ...]]] = {}   # run by its last row
+    for row in todo:   # parents come first
+        parent = grid.parent(row)
+        run = last.get(parent) if parent is not None else None
+        if run is None or run[-1] != parent or len(run) >= size or not _same_line(parent, row):
+            run = [row]
+            out.append(run)
+        else:
+            run.append(row)
+        last[row] = run
+    return out
+
+
+def _same_line(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
+    """b continues a's line: b = a one step further along the axis of a's last nonzero index."""
+    j = max((i for i, v in enumerate(a) if v), default=None)
+    return j is not None and b == a[:j] + (a[j] + 1,) + a[j + 1:]
+
+
+def _seed_params(grid: Grid, row: Sequence[int]) -> dict[str, float]:
+    return grid.row_params(row) | {grid.along: grid.along_axis.values[0]}
+
+
+# ---------------------------------------------------------------------------- running
+@dataclass
+class Summary:
+    """What a run did: counts, times, where it ran."""
+
+    path: str
+    rows: int
+    rows_before: int
+    rows_computed: int
+    cells: int
+    steps: int = 0
+    rhs_evaluations: int = 0
+    compute_s: float = 0.0          # the cells' own time, summed over workers
+    wall_s: float = 0.0             # from the first task to the last row written
+    setup_s: float = 0.0            # cluster start, plugin, origin, store
+    workers: int = 1
+    where: str = "serial"
+    dashboard: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def per_row_overhead_s(self) -> float | None:
+        """Wall time per row not spent in cells, per worker: (wall x workers - compute) / rows."""
+        if not self.rows_computed:
+            return None
+        return (self.wall_s * self.workers - self.compute_s) / self.rows_computed
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["per_row_overhead_s"] = self.per_row_overhead_s
+        return d
+
+
+Report = Callable[[str], None]
+
+
+def _brief(grid: Grid, row: Sequence[int], res: Mapping) -> str:
+    name = ", ".join(f"{a.name}={a.values[i]:g}" for a, i in zip(grid.row_axes, row, strict=True))
+    per = res["period"]
+    walked = [int(p) for p in per if p >= 0]
+    falls = int((per == FALL).sum())
+    return f"{name}: periods {sorted(set(walked)) or '-'}, {falls} falls"
+
+
+def run_atlas(grid: Grid, out: str | Path, *, resume: bool = False, scheduler: str | None = None,
+              workers: int | None = None, serial: bool = False,
+              start: Sequence[float] | None = None, progress: bool = True, command: str = "",
+              fmu_path: str | Path | None = None, report: Report | None = None,
+              max_rows: int | None = None) -> Summary:
+    """Compute (or, with `resume`, complete) the atlas `grid` into the store `out`.
+
+    `serial`: in this process, no Dask. Otherwise on the Dask scheduler at `scheduler` (or
+    $DASK_SCHEDULER_ADDRESS), else on a LocalCluster of `workers` single-threaded worker
+    processes (default: one per core), started and stopped here. `report` gets one-line
+    notes (the cluster, the dashboard). `max_rows` stops after that many rows (for tests and
+    benchmarks: a partial store, completed by a resume).
+    """
+    from pvpdw_cosim.fmu.build import ensure_fmu
+    t_setup = time.perf_counter()
+    say = report or (lambda text: print(f"pvpdw: {text}", file=sys.stderr))
+    fmu_path = Path(fmu_path) if fmu_path else ensure_fmu()
+    info = fmu_info(fmu_path)
+    out = Path(out)
+    if serial and scheduler:
+        raise InputError("--serial and --scheduler exclude each other")
+    if workers is not None and (serial or scheduler):
+        raise InputError("--workers sizes the LocalCluster; it has no effect with "
+                         + ("--serial" if serial else "--scheduler"))
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    scheduler = scheduler or (None if serial else os.environ.get(SCHEDULER_ENV) or None)
+    with lock(out):
+        if exists(out):
+            if not resume:
+                raise InputError(f"{out} exists; add --resume to complete it, or choose another --out")
+            store = Store(out)
+            given = origin_state(grid, fmu_path, start) if start is not None else \
+                {"source": "collocation"}
+            for w in store.check(make_meta(grid, info, given, command)):
+                say(f"warning: {w}")
+            origin = store.meta["origin"]
+        else:
+            origin = origin_state(grid, fmu_path, start)
+            store = Store.create(out, grid, make_meta(grid, info, origin, command))
+        pl = plan(grid, store, origin["state"])
+        summary = Summary(str(out), grid.n_rows, grid.n_rows - len(pl.todo), 0, 0,
+                          where="nothing left to compute")
+        if max_rows is not None:
+            pl.todo = pl.todo[:max_rows]
+        if not pl.todo:
+            return summary
+        summary.where = "serial" if serial else "dask"
+        bar: Progress | None = None
+
+        def ready() -> None:
+            nonlocal bar
+            bar = Progress(["rows"], [grid.n_rows], enabled=progress, unit="row")
+            bar.update(0, summary.rows_before)
+
+        def write(row: tuple[int, ...], res: Mapping) -> None:
+            store.write_row(row, res)
+            summary.rows_computed += 1
+            summary.cells += len(res["period"])
+            summary.steps += int(res["steps_simulated"].sum())
+            summary.rhs_evaluations += int(res["rhs_evaluations"].sum())
+            summary.compute_s += float(res["elapsed"].sum())
+            if bar is not None:
+                bar.update(0, summary.rows_before + summary.rows_computed, _brief(grid, row, res))
+
+        try:
+            if serial:
+                summary.setup_s = time.perf_counter() - t_setup
+                ready()
+                _run_serial(grid, pl, fmu_path, write, summary)
+            else:
+                _run_dask(grid, pl, fmu_path, write, summary, scheduler, workers, say, t_setup,
+                          ready)
+        finally:
+            if bar is not None:
+                bar.close()
+    return summary
+
+
+def _run_serial(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary) -> None:
+    from pvpdw_cosim.simulate import Simulator
+    values = grid.along_axis.values
+    t0 = time.perf_counter()
+    with Simulator(fmu_path) as sim:
+        for row in pl.todo:   # parents come first
+            start = pl.start(grid, row)
+            assert start is not None
+            seed = compute_seed(sim, _seed_params(grid, row), start, grid.settings,
+                                grid.parent(row) is None)
+            pl.carries[row] = seed["carry"]
+            write(row, compute_row(sim, grid.row_params(row), grid.along, values, seed, grid.settings))
+    summary.wall_s = time.perf_counter() - t0
+
+
+def _has_bokeh() -> bool:
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _start_client(scheduler: str | None, workers: int | None):
+    """(client, cluster or None): connect to `scheduler`, or start a LocalCluster."""
+    from distributed import Client, LocalCluster
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as e:
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+        try:
+            client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS)
+        except TimeoutError:
+            client.close()
+            raise InputError(f"the Dask scheduler at {scheduler} has no workers (waited "
+                             f"{WAIT_FOR_WORKERS:g} s); start some with `dask worker "
+                             f"{scheduler} --nthreads 1`") from None
+        return client, None
+    import dask
+    n = workers or os.cpu_count() or 1
+    # a free port for the dashboard (other LocalClusters on the machine may hold 8787), and no
+    # statistical profiler in the workers: sampling the stack every 10 ms costs the cells 8 %
+    with dask.config.set(WORKER_CONFIG):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def _run_dask(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary,
+              scheduler: str | None, workers: int | None, say: Report, t_setup: float,
+              ready: Callable[[], None]) -> None:
+    from distributed import as_completed
+
+    from .worker import FMUPlugin, row_task, seed_task
+    client, cluster = _start_client(scheduler, workers)
+    fmu = fmu_path.read_bytes()
+    token = uuid.uuid4().hex[:12]
+    # one plugin per map: a second map on the same cluster registers and tears down its own
+    name = f"pvpdw-fmu-{hashlib.sha256(fmu).hexdigest()[:12]}-{token}"
+    live: dict[str, Any] = {}
+    try:
+        client.register_plugin(FMUPlugin(fmu, name), name=name)
+        info = client.scheduler_info()
+        summary.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
+        summary.where = f"dask {'LocalCluster' if cluster else 'scheduler'} {client.scheduler.address}"
+        if "dashboard" in info.get("services", {}):
+            summary.dashboard = client.dashboard_link
+            say(f"Dask dashboard: {client.dashboard_link}" + ("" if _has_bokeh() else
+                " (it shows pages once bokeh is installed: pip install bokeh)"))
+        say(f"computing {len(pl.todo)} rows on {summary.where} with {summary.workers} worker threads")
+        ready()
+        values = list(grid.along_axis.values)
+        order = {row: i for i, row in enumerate(pl.todo)}
+        segments = seed_segments(grid, pl.todo)
+        waiting: dict[tuple[int, ...], list[list[tuple[int, ...]]]] = {}
+        for seg in segments:
+            waiting.setdefault(grid.parent(seg[0]), []).append(seg)   # type: ignore[arg-type]
+        n = len(pl.todo)
+        summary.setup_s = time.perf_counter() - t_setup
+        t0 = time.perf_counter()
+        pending = as_completed()
+
+        def submit_seeds(seg: list[tuple[int, ...]], start: tuple[float, ...]) -> None:
+            i = order[seg[0]]
+            f = client.submit(seed_task, name, [_seed_params(grid, r) for r in seg], start,
+                              grid.settings, grid.parent(seg[0]) is None,
+                              key=f"pvpdw-atlas-seeds-{token}-{i}", priority=2 * n - i, pure=False)
+            live[f.key] = ("seeds", seg, f)
+            pending.add(f)
+
+        for seg in segments:
+            start = pl.start(grid, seg[0])
+            if start is not None:
+                submit_seeds(seg, start)
+        for fut in pending:
+            kind, what, _ = live.pop(fut.key)
+            res = fut.result()
+            fut.release()
+            if kind == "row":
+                write(what, res)
+                continue
+            for row, seed in zip(what, res, strict=True):
+                i = order[row]
+                f = client.submit(row_task, name, grid.row_params(row), grid.along, values, seed,
+                                  grid.settings, key=f"pvpdw-atlas-row-{token}-{i}",
+                                  priority=n - i, pure=False)
+                live[f.key] = ("row", row, f)
+                pending.add(f)
+                for seg in waiting.get(row, []):
+                    submit_seeds(seg, seed["carry"])
+        summary.wall_s = time.perf_counter() - t0
+    finally:
+        for _, _, f in live.values():
+            f.cancel()
+        with contextlib.suppress(Exception):   # the cluster may be going away (interrupt)
+            client.unregister_worker_plugin(name)
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def dask_overhead(client, n: int = 200) -> float:
+    """Seconds per trivial task (submit, run, gather) on `client`'s cluster: what Dask adds
+    to each task whatever it computes."""
+    from distributed import wait
+
+    from .worker import noop
+    client.gather(client.map(noop, range(10), pure=False))
+    t0 = time.perf_counter()
+    futs = client.map(noop, range(n), pure=False)
+    wait(futs)
+    client.gather(futs)
+    return (time.perf_counter() - t0) / n
