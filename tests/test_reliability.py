@@ -168,6 +168,14 @@ def test_phi_zero_is_no_gait_in_every_tool(tmp_path):
     assert out["branches"][0]["end"] == "invalid: step"
     valid = [p for p in out["points"] if p["valid"]]
     assert min(min(p["alpha"]) for p in valid) >= 1e-3 - 1e-9
+    r = pvpdw("atlas", "--grid", "l_T=0.2:0.3:2", "--grid", "phi=0,0.01", "--serial",
+              "--out", str(tmp_path / "atlas"))
+    assert r.returncode == 0, r.stderr
+    from pvpdw_cosim.atlas.store import load
+    ds = load(tmp_path / "atlas").transpose("phi", "l_T", ...)
+    no_energy = ds["period"].values[0]   # phi = 0: no gait (-3) or a fall (-1), never a period
+    assert set(no_energy.tolist()) <= {-3, -1} and -3 in no_energy and (ds["period"].values[1] > 0).all()
+    assert np.isnan(ds["SR"].values[0]).all() and np.isfinite(ds["SR"].values[1]).all()
 
 
 # ---------------------------------------------------------------------------- crashes and hangs

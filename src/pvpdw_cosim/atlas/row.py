@@ -2,7 +2,8 @@
 
 A cell is a gait by simulation at one parameter set from one start state: the FMU walks an
 early-settled transient (atlas.settle) or the fixed one of a sweep, and the recorded steps
-give the class (period k, 0 aperiodic, -1 fall) and the cycle values (pvpdw_cosim.cycle).
+give the class (period k, 0 aperiodic, -1 fall, -3 no gait: at rest or dying out) and the
+cycle values (pvpdw_cosim.cycle).
 A row walks the cells along the carried axis as a sweep does: each cell starts from the last
 post-impact state of the last cell that walked, the first from the row's start state.
 
@@ -19,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from pvpdw_cosim.cycle import cycle_values
+from pvpdw_cosim.cycle import cycle_values, not_a_gait
 from pvpdw_cosim.params import robot
 from pvpdw_cosim.steady.gait import settle
 from pvpdw_cosim.steady.period import MAX_PERIOD, detect_period
@@ -37,7 +38,7 @@ SCALARS: dict[str, Any] = {
     "steps_simulated": np.int32, "transient": np.int32, "rhs_evaluations": np.int64,
     "elapsed": np.float64,
 }
-APERIODIC, FALL = 0, -1
+APERIODIC, FALL, NO_GAIT = 0, -1, -3   # -2 is the store's "not computed"
 
 
 def _counters(sim) -> np.ndarray:
@@ -52,12 +53,17 @@ def _result(p: Mapping[str, float], steps: list[dict], period: int | None, sprea
             elapsed: float) -> dict:
     """A cell's record: scalars, the alphas of the cycle (NaN-padded), the end state."""
     alpha = np.full(MAX_PERIOD, np.nan)
-    out: dict[str, Any] = {"period": FALL if fell else (APERIODIC if period is None else period),
+    no_gait = None if fell else not_a_gait(steps, settled=period is not None)
+    code = FALL if fell else NO_GAIT if no_gait else (APERIODIC if period is None else period)
+    out: dict[str, Any] = {"period": code,
                            "spread": spread if math.isfinite(spread) else np.nan,
                            "steps_simulated": n, "transient": n if fell else transient,
                            "rhs_evaluations": rhs, "elapsed": elapsed,
-                           "fall_reason": (reason or "")[:REASON_CHARS] if fell else ""}
-    if fell:
+                           "fall_reason": (reason if fell else no_gait or "")[:REASON_CHARS]}
+    if no_gait:   # at rest or dying out: no cycle values, the state goes on to the next cell
+        out |= {k: np.nan for k in ("speed", "SR", "step_period", "dX", "cycle_time")}
+        out["state"] = np.array(state, dtype=float)
+    elif fell:
         out |= {k: np.nan for k in ("speed", "SR", "step_period", "dX", "cycle_time")}
         out["state"] = np.full(4, np.nan)
     else:

@@ -2,7 +2,7 @@
 
 One dimension per grid parameter, named as the parameter, with its values as coordinates;
 `step` (the steps of a cycle, 16, NaN-padded) and `component` (theta1 theta2 dtheta1
-dtheta2). Per cell: `period` (k, 0 aperiodic, -1 fall, -2 not computed yet), `speed`, `SR`,
+dtheta2). Per cell: `period` (k, 0 aperiodic, -1 fall, -2 not computed yet, -3 no gait), `speed`, `SR`,
 `step_period` (cycle time / steps), `dX` (mean step length), `cycle_time`, `alpha` (per step
 of the cycle; for an aperiodic gait the last 16 recorded steps), `spread`,
 `steps_simulated`, `transient`, `rhs_evaluations`, `fall_reason`, `state` (the last
@@ -105,7 +105,8 @@ def _template(grid: Grid, meta: Mapping):
     coords["step"] = ("step", np.arange(MAX_PERIOD, dtype=np.int8))
     coords["component"] = ("component", np.array(STATES, dtype="<U8"))
     ds = xr.Dataset(data, coords=coords, attrs=dict(meta))
-    ds["period"].attrs["meaning"] = "k: period-k gait (1..16); 0: aperiodic; -1: fall; -2: not computed"
+    ds["period"].attrs["meaning"] = ("k: period-k gait (1..16); 0: aperiodic; -1: fall; -2: not computed; "
+                                     "-3: no gait (at rest or dying out, reason in fall_reason)")
     for name, unit in (("speed", "m/s"), ("step_period", "s"), ("dX", "m"), ("cycle_time", "s"),
                        ("alpha", "rad"), ("elapsed", "s")):
         ds[name].attrs["units"] = unit

@@ -2,9 +2,9 @@
 
 The class map has a discrete legend (1, 2, 4, 8, 16, another period, aperiodic, fall, not
 computed); speed and SR have colour bars. Further grid dimensions are fixed with `at`.
-Curves from CSV files (a column for each of the two parameters, optionally `curve` to split
-them into lines and `label` to name them), e.g. the bifurcation curves of a two-parameter
-continuation, are drawn over all three maps.
+Curves are drawn over all three maps: the JSON files of `pvpdw curve` (curve.json: doubling,
+fold and validity curves, pvpdw_cosim.plots.curves), or CSV files (a column for each of the
+two parameters, optionally `curve` to split them into lines and `label` to name them).
 """
 from __future__ import annotations
 
@@ -18,11 +18,13 @@ from matplotlib.patches import Patch
 
 from pvpdw_cosim.errors import DataError, InputError
 from pvpdw_cosim.plots import save, subplots
+from pvpdw_cosim.plots.curves import draw_curves
 from pvpdw_cosim.records import read_csv
 
 # class code -> (label, colour); codes: the period for 1..16 powers of two, 3 another period,
-# 0 aperiodic, -1 fall, -2 not computed
-CLASSES = [(-2, "not computed", "#ffffff"), (-1, "fall", "#3b3b3b"), (0, "aperiodic", "#d62728"),
+# 0 aperiodic, -1 fall, -2 not computed, -3 no gait (at rest or dying out)
+CLASSES = [(-3, "no gait (at rest)", "#bdbdbd"), (-2, "not computed", "#ffffff"), (-1, "fall", "#3b3b3b"),
+           (0, "aperiodic", "#d62728"),
            (1, "period 1", "#c6dbef"), (2, "period 2", "#6baed6"), (3, "other period", "#ff9f1c"),
            (4, "period 4", "#2171b5"), (8, "period 8", "#08306b"), (16, "period 16", "#7b3294")]
 _CODES = [c for c, _, _ in CLASSES]
@@ -118,7 +120,8 @@ def plot_atlas(ds, x: str | None = None, y: str | None = None,
         ax.set_facecolor("#3b3b3b")   # falls (and cells not computed) show as the fall colour
         fig.colorbar(mesh, ax=ax, label=title)
         ax.set_title(title + " (dark: no gait)")
-    lines = read_curves(curves, x, y) if curves else []
+    json_files = [c for c in curves if str(c).endswith(".json")]
+    lines = read_curves([c for c in curves if not str(c).endswith(".json")], x, y)
     styles = ["-", "--", ":", "-."]
     halo = [patheffects.withStroke(linewidth=3.2, foreground="black")]
     for ax in axes:
@@ -129,7 +132,9 @@ def plot_atlas(ds, x: str | None = None, y: str | None = None,
         ax.set_ylabel(y)
         ax.set_xlim(X.min(), X.max())
         ax.set_ylim(Y.min(), Y.max())
-    if lines:
+        if json_files:   # `pvpdw curve` output: doubling, fold and validity curves
+            draw_curves(ax, json_files, x, y, events=ax is axes[0])
+    if lines or json_files:
         axes[2].legend(loc="upper right", fontsize=8)
     fixed = ", ".join(f"{k} = {v:g}" for k, v in (at or {}).items())
     fig.suptitle(f"gait atlas over {x} and {y}" + (f" at {fixed}" if fixed else ""))
