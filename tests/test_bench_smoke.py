@@ -34,7 +34,7 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
     assert rows["fmpy-sim"]["n_rhs"] == rows["c-loop"]["n_rhs"]
     acc = data["accuracy"]
     assert acc["passed"] and acc["fmu_vs_scipy"] < 1e-6
-    assert len(data["targets"]) == 6   # step, scipy ratio, overhead, sweep, continuation, curve
+    assert len(data["targets"]) == 8   # step, scipy, overhead, sweep, continuation, curve, atlas x 2
     # the printed table names every row and the accuracy verdict
     for k in expected:
         assert k in r.stdout

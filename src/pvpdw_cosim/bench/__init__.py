@@ -7,7 +7,8 @@ number of evaluations can be told apart, then the targets with a pass/miss mark.
   core.py       Row, Sizes, Context; the clocks; the FMU's counters (steps, RHS evaluations)
   steps.py      the step rows: the FMU through the Simulator and from C, the scipy and CVODES
                 baselines; the accuracy check
-  tasks.py      the task rows: sweeps, the fixed point, continuation, the doubling curve
+  tasks.py      the task rows: sweeps, the fixed point, continuation, the doubling curve,
+                the atlas on Dask
   baseline.py   the biped written again in numpy for scipy (checked against biped.py)
   native.py     the C loop (fmu_build/bench_loop.c): built with CMake, run on the FMU binary
   report.py     the table, the targets, the machine, the JSON
@@ -47,6 +48,7 @@ ALL_ROWS: dict[str, Callable[[Context], Row]] = {
     "continuation": tasks.continuation,
     "continuation-cg": tasks.continuation_cg,
     "pd-curve": tasks.pd_curve,
+    "atlas": tasks.atlas,
 }
 QUICK_SKIP = ("continuation-cg", "pd-curve")   # their first run compiles the BVP (~15 s)
 

@@ -53,12 +53,13 @@ class Sizes:
     branch_points: int = 80
     periodic_repeats: int = 3
     curve_points: int = 50
+    atlas_n: int = 100
 
     @classmethod
     def quick(cls) -> Sizes:
         return cls(repeats=1, fmu_steps=5, warmup_steps=2, scipy_steps=2, scipy_repeats=1, cvodes_calls=1,
                    lt_start=0.28, lt_stop=0.31, transient=3, recorded=2, sweep_repeats=1,
-                   branch_points=3, periodic_repeats=1)
+                   branch_points=3, periodic_repeats=1, atlas_n=4)
 
 
 @dataclass

@@ -101,6 +101,17 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
     out.append(("period-1 doubling curve, 50 points with codegen <= 10 s",
                 "n/a" if not pd or pd.seconds is None else f"{pd.seconds:.2f} s ({pd.extra['points']} points)",
                 None if not pd or pd.seconds is None else pd.seconds <= 10.0))
+    at = rows.get("atlas")
+    b = at.extra.get("bench_atlas", {}) if at else {}
+    full = bool(b) and b["grid"][0].endswith(":100")
+    out.append(("100 x 100 atlas at tol 1e-10 <= 60 s on 2 cores",
+                "n/a" if not at or at.seconds is None else f"{at.seconds:.1f} s ({b['grid'][0].split(':')[-1]} x "
+                f"{b['grid'][1].split(':')[-1]})",
+                None if not at or at.seconds is None or not full else at.seconds <= 60.0))
+    out.append(("atlas efficiency from 1 to 2 workers >= 0.8 (idle machine)",
+                "n/a" if not b else f"{b['efficiency_1_to_n']:.2f} (map), {b['efficiency_1_to_n_total']:.2f} "
+                "(end to end)",
+                None if not b or not full else b["efficiency_1_to_n"] >= 0.8))
     return out
 
 

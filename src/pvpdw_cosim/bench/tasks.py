@@ -272,3 +272,24 @@ def pd_curve(ctx: Context) -> Row:
                     f"the build not timed; critical multiplier within {r['worst_critical_deviation']:.1e} "
                     "of -1",
                extra={"points": r["points"], "start_seconds": [x["start_seconds"] for x in runs]})
+
+
+def atlas(ctx: Context) -> Row:
+    """The n x n (l_T, R) atlas at tol 1e-10 on a LocalCluster of 2 workers, against the same
+    map serially and on 1 worker, in one run (issue 11's target: 100 x 100 in <= 60 s)."""
+    from pvpdw_cosim.atlas.bench import bench_atlas
+    n = ctx.sizes.atlas_n
+    b = bench_atlas(n=n, workers=2)
+    w2, w1, ser = b["workers_2"], b["workers_1"], b["serial"]
+    return Row("atlas", f"(l_T, R) atlas {n} x {n}, tol 1e-10, 2 Dask workers",
+               w2["total_s"], "run", n_rhs=w2["rhs_per_step"] * w2["steps"], repeats=[w2["total_s"]],
+               note=f"end to end (cluster start, first gait, store); serial in one process "
+                    f"{ser['total_s']:.1f} s, 1 worker {w1['total_s']:.1f} s, 2 workers "
+                    f"{w2['total_s']:.1f} s (map alone {w2['map_s']:.1f} s): efficiency 1 -> 2 "
+                    f"workers {b['efficiency_1_to_n']:.2f} (map), {b['efficiency_1_to_n_total']:.2f} "
+                    f"(end to end); {w2['cells']} cells, {w2['steps_per_cell']} steps per cell "
+                    f"(early settling; a sweep's cell takes {b['steps_per_cell_fixed']}), "
+                    f"{w2['rhs_per_step']} RHS evaluations per step; Dask per task "
+                    f"{1e3 * b['dask_task_overhead_s']:.1f} ms, per row {w2['per_row_overhead_s']} s; "
+                    f"load {w2['load_before']} -> {w2['load_after']}",
+               extra={"bench_atlas": b})
