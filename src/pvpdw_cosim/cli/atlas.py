@@ -126,5 +126,6 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--y", metavar="NAME", help="vertical parameter (default: the next axis)")
     p.add_argument("--at", action="append", metavar="NAME=VALUE",
                    help="fix a further grid parameter at one of its values; repeatable")
-    p.add_argument("--curves", action="append", metavar="CSV", help="curves to overlay; repeatable")
+    p.add_argument("--curves", action="extend", nargs="+", metavar="FILE",
+                   help="curves to overlay: curve.json files of `pvpdw curve`, or CSV; repeatable")
     p.set_defaults(func=cmd_atlas_plot)
