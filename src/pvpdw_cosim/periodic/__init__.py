@@ -6,6 +6,8 @@ gait             a solved gait (PeriodicGait): descriptors, multipliers, validit
 stability        step Jacobians by the implicit function theorem, Floquet multipliers
 continuation     pseudo-arclength branches, located bifurcations, branch switching, and
                  solve_periodic_gait (every route to a k-period gait at given parameters)
+curves           bifurcation curves in two parameters: the start, tracing, events, files
+curve_system     their augmented collocation system (bordered variational form), CasADi data
 curves           doubling, fold and validity curves in two parameters (augmented systems)
 model_functions  numeric access to model/biped.py's CasADi functions
 scipy_map        an independent scipy simulation of the step map (guesses and checks)

@@ -31,7 +31,8 @@ Spence / Griewank and Reddien, as in COCO's variational problem for periodic orb
 variational step is expanded to SX with its symbolic Jacobian (variational_model says
 why, with timings).
 
-The system is plain CasADi data built once per (kind, parameters, k, scheme); corrections
+The system (periodic/curve_system.py) is plain CasADi data built once per (kind,
+parameters, k, scheme); corrections
 are CasADi's Newton rootfinder on H(Z) = 0 plus the arclength row <w t, Z - Z_pred> = 0,
 whose weights (post-impact states, durations, both parameters) leave out dW. A curve
 starts where continuation.trace, run in lam1 at the given lam2 over a bracket around the
@@ -60,257 +61,32 @@ import csv
 import json
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from functools import cache
+from dataclasses import dataclass
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from pvpdw_cosim import params as parameters
-from pvpdw_cosim.cycle import MIN_ALPHA
 from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.progress import Progress
 
-from . import model_functions as mf
 from . import stability
-from .collocation import NX, NY, Scheme, StepLayout, periodic_residual, step_function, step_model
+from .collocation import Scheme
 from .continuation import Bifurcation, Settings, branch_system, first_point, solve_periodic_gait, trace
-from .gait import MARGINS, PeriodicGait, minimal_period
+from .curve_system import (
+    DEFAULT_SCHEME,
+    KINDS,
+    CurvePoint,
+    CurveSystem,
+    curve_system,
+)
+from .gait import MARGINS, minimal_period
 
-KINDS = ("pd", "fold", "validity")
-DEFAULT_SCHEME = Scheme()
-SIGMA = {"pd": -1.0, "fold": 1.0}            # the critical multiplier of each kind
 NOT_TRACEABLE = ("early_strike", "fall")    # on/off margins: located, never traced
 VANISH = 1e-6       # margins this small at a located loss of validity vanish with it
 OPEN_BOUND = 1e-9   # how far inside an open bound of the table (R > 0) a curve stops
 STALL, STALL_POINTS = 1e-5, 10   # both parameters move less than STALL over so many points
 KIND_NAMES = {"pd": "period doubling", "fold": "fold", "validity": "loss of validity"}
-
-
-# ---------------------------------------------------------------------------- CasADi data
-def variational_step_function(scheme: Scheme) -> ca.Function:
-    """Fv(w, dw, p) -> (r, y_next, r_w dw, y_next_w dw): a step and its linearisation.
-
-    Built on collocation.step_function (MX); the directional derivatives are forward AD, so
-    the function's own Jacobian (Newton) holds exact second derivatives of the step.
-    """
-    F = step_function(scheme)
-    w, dw = ca.MX.sym("w", F.sparsity_in(0)), ca.MX.sym("dw", F.sparsity_in(0))
-    p = ca.MX.sym("p", F.sparsity_in(1))
-    r, y = F(w, p)
-    return ca.Function("pvpdw_colloc_var", [w, dw, p],
-                       [r, y, ca.jtimes(r, w, dw), ca.jtimes(y, w, dw)],
-                       ["w", "dw", "p"], ["r", "y_next", "dr", "dy_next"])
-
-
-@cache
-def variational_model(scheme: Scheme = DEFAULT_SCHEME) -> ca.Function:
-    """variational_step_function expanded to SX, its symbolic Jacobian attached as the
-    custom Jacobian (what Newton and the tangents evaluate).
-
-    Left in MX, CasADi differentiates the graph by many directional derivatives of the
-    mapped second-order ode: about 60 ms per Newton Jacobian at the default scheme, and
-    9 ms generated to C (after an 85 s compilation). The SX Jacobian takes about 2 s to
-    build, once per process, and 3-5 ms to evaluate, so it is used with and without
-    codegen (which then applies to the step function: the start's 1-parameter
-    continuation, and each point's multipliers).
-    """
-    fx = variational_step_function(scheme).expand()
-    ins = [ca.SX.sym(n, fx.sparsity_in(i)) for i, n in enumerate(fx.name_in())]
-    nominal = [ca.SX.sym(n, fx.sparsity_out(i)) for i, n in enumerate(fx.name_out())]
-    jf = fx.jacobian()
-    name = "pvpdw_colloc_var_sx"
-    jac = ca.Function(f"jac_{name}", ins + nominal, jf(*ins, *nominal), jf.name_in(), jf.name_out())
-    return ca.Function(name, ins, fx(*ins), fx.name_in(), fx.name_out(),
-                       {"custom_jacobian": jac, "jac_penalty": 0})
-
-
-@cache
-def margin_function(scheme: Scheme = DEFAULT_SCHEME) -> ca.Function:
-    """m(w, p) -> the step's continuous margins, in gait.MARGINS order, as PeriodicGait
-    computes them: (impulse_y, liftoff_speed, strike_rate, theta_H) at the strike, and the
-    step's size above the at-rest limit."""
-    lay = StepLayout(scheme)
-    w, p = ca.MX.sym("w", lay.size), ca.MX.sym("p", step_function(scheme).sparsity_in(1))
-    x_end = w[lay.Xb][-NX:]
-    x6 = ca.vertcat(x_end[:mf.N_MECH], ca.MX.zeros(mf.N_STATE - mf.N_MECH))
-    out = mf.functions()["impact"](x=x6, p=p)
-    values = {"impulse_y": out["impulse"][1], "liftoff_speed": out["liftoff_speed"],
-              "strike_rate": x_end[2] + x_end[3], "theta_H": x_end[0] - x_end[1],
-              # a step, not the biped at rest: min(alpha, alpha_prev) above cycle.MIN_ALPHA
-              "step": ca.fmin(x_end[0], -w[lay.y0][0]) - MIN_ALPHA}
-    return ca.Function("pvpdw_margins", [w, p], [ca.vertcat(*(values[m] for m in MARGINS))])
-
-
-
-# ---------------------------------------------------------------------------- system
-class CurveSystem:
-    """The k-period BVP with its defining condition and two parameters free.
-
-    Z = (W, dW, lam1, lam2) for pd and fold, (W, lam1, lam2) for validity; `margin` is
-    (name, step) for validity: the margin of gait.MARGINS held at zero and its step.
-    """
-
-    def __init__(self, kind: str, names: tuple[str, str], k: int, scheme: Scheme = DEFAULT_SCHEME,
-                 codegen: bool = False, margin: tuple[str, int] | None = None, tol: float = 1e-10):
-        if kind not in KINDS:
-            raise InputError(f"unknown curve kind {kind!r}; kinds are {', '.join(KINDS)}")
-        if kind == "validity" and (margin is None or margin[0] not in MARGINS):
-            raise InputError(f"a validity curve needs a margin of {', '.join(MARGINS)}")
-        self.kind, self.names, self.k, self.margin = kind, tuple(names), k, margin
-        self.sigma = SIGMA.get(kind)
-        self.i1, self.i2 = (parameters.index(n) for n in names)
-        self.step = step_model(scheme, codegen)
-        lay = self.step.layout
-        ns = lay.size
-        self.n = k * ns
-        self.nv = self.n if kind in SIGMA else 0
-        self.size = self.n + self.nv + 2
-        npar = self.step.function.size1_in(1)
-        Z, pb = ca.MX.sym("Z", self.size), ca.MX.sym("pb", npar)
-        lam = {self.i1: Z[self.size - 2], self.i2: Z[self.size - 1]}
-        p = ca.vertcat(*[lam.get(i, pb[i]) for i in range(npar)])
-        W = Z[:self.n]
-        if kind in SIGMA:
-            fv = variational_model(scheme)
-            V = Z[self.n:2 * self.n]
-            G, Gv = [], []
-            for j in range(k):
-                r, y, dr, dy = fv(W[j * ns:(j + 1) * ns], V[j * ns:(j + 1) * ns], p)
-                o = ((j + 1) % k) * ns
-                scale = self.sigma if j == k - 1 else 1.0
-                G += [r, W[o:o + NY] - y]
-                Gv += [dr, scale * V[o:o + NY] - dy]
-            v0 = V[:NY]
-            H = ca.vertcat(*G, *Gv, 0.5 * (ca.dot(v0, v0) - 1.0))
-        else:
-            name, j = margin
-            m = margin_function(scheme)(W[j * ns:(j + 1) * ns], p)[MARGINS.index(name)]
-            H = ca.vertcat(periodic_residual(self.step, k, W, p), m)
-        self.residual = ca.Function("pvpdw_curve", [Z, pb], [H])
-        self.jacobian = ca.Function("pvpdw_curve_jac", [Z, pb], [ca.jacobian(H, Z)])
-        w = np.zeros(self.size)
-        for j in range(k):
-            w[j * ns + lay.y0.start:j * ns + lay.y0.stop] = 1.0
-            w[j * ns + lay.T] = 1.0
-        w[-2:] = 1.0
-        self.weights = w
-        self.sub = np.flatnonzero(w)
-        zp, tw = ca.MX.sym("zp", self.size), ca.MX.sym("tw", len(self.sub))
-        F = ca.Function("pvpdw_curve_row", [Z, ca.vertcat(pb, zp, tw)],
-                        [ca.vertcat(H, ca.dot(tw, (Z - zp)[self.sub.tolist()]))])
-        self.corrector = ca.rootfinder("pvpdw_curve_newton", "newton", F,
-                                       {"abstol": tol, "abstolStep": 1e-14, "max_iter": 12,
-                                        "error_on_fail": False})
-        self.iterations = 0   # Newton iterations of all corrections (for the benchmark)
-
-    # --------------------------------------------------------------- pieces of Z
-    def lams(self, z: np.ndarray) -> tuple[float, float]:
-        return float(z[-2]), float(z[-1])
-
-    def p_of(self, pb: np.ndarray, z: np.ndarray) -> np.ndarray:
-        p = np.array(pb, float)
-        p[self.i1], p[self.i2] = z[-2], z[-1]
-        return p
-
-    def eigenvector(self, z: np.ndarray) -> np.ndarray | None:
-        """v = dy0_0, the augmented unknown (None for validity)."""
-        return np.array(z[self.n:self.n + NY]) if self.nv else None
-
-    def norm(self, v: np.ndarray) -> float:
-        return float(np.sqrt(np.sum(self.weights * v * v)))
-
-    # --------------------------------------------------------------- solves
-    def correct(self, z_pred: np.ndarray, t: np.ndarray, pb: np.ndarray) -> tuple[np.ndarray | None, int]:
-        """Newton from z_pred on the plane through it normal to t; (None, iters) on failure."""
-        z = np.asarray(self.corrector(z_pred, np.concatenate(
-            [pb, z_pred, (self.weights * t)[self.sub]]))).ravel()
-        st = self.corrector.stats()
-        iters = int(st.get("iter_count", 0))
-        self.iterations += iters
-        ok = bool(st.get("success")) and np.all(np.isfinite(z))
-        return (z if ok else None), iters
-
-    def tangent(self, z: np.ndarray, pb: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
-        """Unit tangent at z oriented along t_prev: [H_Z; w t_prev] t = [0; 1]."""
-        Hz = stability.to_scipy(self.jacobian(z, pb))
-        A = sp.vstack([Hz, sp.csr_matrix(self.weights * t_prev)]).tocsc()
-        rhs = np.zeros(self.size)
-        rhs[-1] = 1.0
-        t = spla.splu(A).solve(rhs)
-        return t / self.norm(t)
-
-    def point(self, z: np.ndarray, pb: np.ndarray, t_prev: np.ndarray, iterations: int = 0) -> CurvePoint:
-        gait = PeriodicGait(self.k, self.p_of(pb, z), z[:self.n], self.step,
-                            {"solver": "newton", "iterations": iterations, "success": True})
-        return CurvePoint(gait, z, self.tangent(z, pb, t_prev), self)
-
-
-_SYSTEMS: dict[tuple, CurveSystem] = {}
-
-
-def curve_system(kind: str, names: tuple[str, str], k: int, scheme: Scheme = DEFAULT_SCHEME,
-                 codegen: bool = False, margin: tuple[str, int] | None = None) -> CurveSystem:
-    """A CurveSystem, built once per process."""
-    key = (kind, tuple(names), k, scheme, codegen, margin)
-    if key not in _SYSTEMS:
-        _SYSTEMS[key] = CurveSystem(kind, tuple(names), k, scheme, codegen, margin)
-    return _SYSTEMS[key]
-
-
-# ---------------------------------------------------------------------------- points
-@dataclass
-class CurvePoint:
-    """A converged point of a curve: its gait, Z and the unit tangent there."""
-
-    gait: PeriodicGait
-    z: np.ndarray
-    tangent: np.ndarray
-    system: CurveSystem = field(repr=False)
-
-    @property
-    def lams(self) -> tuple[float, float]:
-        return self.system.lams(self.z)
-
-    @property
-    def critical_index(self) -> int | None:
-        """Index in gait.multipliers of the multiplier the curve holds at sigma."""
-        if self.system.sigma is None:
-            return None
-        return int(np.argmin(np.abs(self.gait.multipliers - self.system.sigma)))
-
-    @property
-    def critical(self) -> complex | None:
-        """The critical multiplier, from the eigenvalues of the monodromy (stability.py)."""
-        i = self.critical_index
-        return None if i is None else complex(self.gait.multipliers[i])
-
-    @property
-    def others(self) -> np.ndarray:
-        """The multipliers other than the critical one (all of them on a validity curve)."""
-        i = self.critical_index
-        mu = self.gait.multipliers
-        return mu if i is None else np.delete(mu, i)
-
-    def record(self) -> dict:
-        """JSON-ready summary: both parameters, the gait, the multipliers."""
-        g, (a, b) = self.gait, self.lams
-        n1, n2 = self.system.names
-        crit = self.critical
-        out = {n1: a, n2: b, "alpha": [s["alpha"] for s in g.steps], "T": [s["T"] for s in g.steps],
-               "SR": g.cycle_SR, "v": g.cycle_v,
-               "multipliers": [[float(m.real), float(m.imag)] for m in g.multipliers],
-               "critical_multiplier": None if crit is None else [crit.real, crit.imag],
-               "other_multipliers": [[float(m.real), float(m.imag)] for m in self.others],
-               "others_inside": bool(np.all(np.abs(self.others) < 1.0)),
-               "valid": g.valid, "margins": g.margins}
-        v = self.system.eigenvector(self.z)
-        if v is not None:
-            out["eigenvector"] = [float(x) for x in v]
-        return out
 
 
 @dataclass
