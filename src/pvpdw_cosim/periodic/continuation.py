@@ -198,19 +198,25 @@ def _ns_crossing(a: BranchPoint, b: BranchPoint) -> bool:
     return outside(a) != outside(b)
 
 
-def locate(system: BranchSystem, pb: np.ndarray, a: BranchPoint, b: BranchPoint,
-           fn: Callable[[BranchPoint], float], tol: float, discrete: bool = False) -> BranchPoint:
-    """The point between a and b where fn changes sign, to `tol` in the parameter.
+def _param_distance(p: BranchPoint, q: BranchPoint) -> float:
+    return abs(p.param - q.param)
+
+
+def locate(system, pb: np.ndarray, a, b, fn: Callable, tol: float, discrete: bool = False,
+           distance: Callable = _param_distance):
+    """The point between a and b where fn changes sign, until `distance` between the
+    bracket's ends is below `tol` (default: in the parameter).
 
     Points between a and b are corrected from a along a's tangent at arclength s, as b was;
     Illinois iteration on s (bisection for on/off tests, which then return the last point
-    on a's side).
+    on a's side). Any system with `weights`, `correct` and `point` will do: a branch here,
+    a two-parameter curve in periodic.curves.
     """
     lo = (0.0, fn(a), a)
     hi = (float(np.sum(system.weights * a.tangent * (b.z - a.z))), fn(b), b)
     side, best = 0, b
     for _ in range(80):
-        if abs(hi[2].param - lo[2].param) < tol:
+        if distance(hi[2], lo[2]) < tol:
             break
         s = 0.5 * (lo[0] + hi[0]) if discrete else hi[0] - hi[1] * (hi[0] - lo[0]) / (hi[1] - lo[1])
         if not min(lo[0], hi[0]) < s < max(lo[0], hi[0]):

@@ -60,7 +60,7 @@ from __future__ import annotations
 import csv
 import json
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,7 +72,7 @@ from pvpdw_cosim.progress import Progress
 
 from . import stability
 from .collocation import Scheme
-from .continuation import Bifurcation, Settings, branch_system, first_point, solve_periodic_gait, trace
+from .continuation import Bifurcation, Settings, branch_system, first_point, locate, solve_periodic_gait, trace
 from .curve_system import (
     DEFAULT_SCHEME,
     KINDS,
@@ -175,43 +175,6 @@ def _arclength(system: CurveSystem, a: CurvePoint, z: np.ndarray) -> float:
     return float(np.sum(system.weights * a.tangent * (z - a.z)))
 
 
-def locate(system: CurveSystem, pb: np.ndarray, a: CurvePoint, b: CurvePoint,
-           fn: Callable[[CurvePoint], float], tol: float,
-           discrete: bool = False) -> CurvePoint:
-    """The point between a and b where fn changes sign, to `tol` in both parameters.
-
-    As continuation.locate: points are corrected from a along a's tangent at arclength s;
-    Illinois iteration on s, or bisection for on/off tests (then the last point on a's side).
-    """
-    lo = (0.0, fn(a), a)
-    hi = (_arclength(system, a, b.z), fn(b), b)
-    side, best = 0, b
-    for _ in range(80):
-        if _moved(hi[2], lo[2]) < tol:
-            break
-        s = 0.5 * (lo[0] + hi[0]) if discrete else hi[0] - hi[1] * (hi[0] - lo[0]) / (hi[1] - lo[1])
-        if not min(lo[0], hi[0]) < s < max(lo[0], hi[0]):
-            s = 0.5 * (lo[0] + hi[0])
-        z, _ = system.correct(a.z + s * a.tangent, a.tangent, pb)
-        if z is None:
-            break
-        best = system.point(z, pb, a.tangent)
-        f = fn(best)
-        if f == 0:
-            break
-        if np.sign(f) == np.sign(lo[1]):
-            lo = (s, f, best)
-            hi = (hi[0], hi[1] / 2, hi[2]) if side == -1 else hi
-            side = -1
-        else:
-            hi = (s, f, best)
-            lo = (lo[0], lo[1] / 2, lo[2]) if side == 1 else lo
-            side = 1
-    if discrete:
-        return lo[2]
-    return min((lo[2], hi[2], best), key=lambda pt: abs(fn(pt)))
-
-
 def _invalid_detail(pt: CurvePoint, margin: str) -> str:
     """What stops being physical at pt: the margin, and any other vanishing with it."""
     if margin in NOT_TRACEABLE:
@@ -239,7 +202,7 @@ def _events_between(system: CurveSystem, pb: np.ndarray, a: CurvePoint, b: Curve
         def fn(pt, key=key):
             return _watched(pt)[key]
         discrete = key in ("margin:early_strike", "margin:fall")
-        pt = locate(system, pb, a, b, fn, tol, discrete)
+        pt = locate(system, pb, a, b, fn, tol, discrete, distance=_moved)
         if key.startswith("margin:"):
             found.append(CurveEvent("invalid", pt, _invalid_detail(pt, key.split(":", 1)[1])))
         elif key.startswith("turn:"):
