@@ -167,8 +167,22 @@ def test_one_entry_point():
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert cfg["project"]["scripts"] == {"pvpdw": "pvpdw_cosim.cli:main"}
     mains = [n for n, p in MODULES.items() if "__main__" in p.read_text()
-             and not n.startswith("pvpdw_cosim.cli")]
+             and not n.startswith("pvpdw_cosim.cli") and n.removesuffix(".__main__") not in MOVED]
     assert not mains, f"entry points outside the CLI: {mains}"
+
+
+# the entry points before the CLI took them over: each says where the command went
+MOVED = {"pvpdw_cosim.export.fuzz": "pvpdw fuzz", "pvpdw_cosim.export.memcheck": "pvpdw memcheck",
+         "pvpdw_cosim.periodic": "pvpdw periodic"}
+
+
+@pytest.mark.parametrize("old", sorted(MOVED))
+def test_an_old_entry_point_points_to_the_new_command(old):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", old, "--help"], capture_output=True, text=True, timeout=60)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and MOVED[old] in lines[0], r.stderr
 
 
 def test_package_data_carries_every_file_of_the_mapped_folders():

@@ -359,3 +359,17 @@ def test_the_versions_warning_on_resume_is_given_once(tmp_path, sim):
         assert r.returncode == 0, r.stderr
         warnings.append("other package versions" in r.stderr)
     assert warnings == [True, False]
+
+
+def test_a_damaged_cached_c_build_is_rebuilt_with_a_notice(tmp_path, capsys):
+    """The cached C builds (memcheck's stress driver, the benchmark's loop) carry checksums
+    written when they were built; a changed file is built again, never run."""
+    from pvpdw_cosim.cache import stamp, stamped
+    exe = tmp_path / "prog"
+    exe.write_bytes(b"\x7fELF built")
+    seal = stamp(tmp_path / "built.json", {"stress": exe})
+    assert stamped(seal) == {"stress": exe}
+    exe.write_bytes(b"\x7fELF built, then cut")
+    assert stamped(seal, "C build") is None
+    assert "damaged or missing; building it again" in capsys.readouterr().err
+    assert not seal.exists()

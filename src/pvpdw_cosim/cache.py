@@ -1,12 +1,15 @@
 """The package's cache folder: built FMUs, compiled collocation code, exported C trees.
 
 $PVPDW_CACHE if set, else $XDG_CACHE_HOME/pvpdw-cosim (~/.cache/pvpdw-cosim). An artefact in
-the cache is checked before use (`intact_zip`: the zip's own CRCs; compiled libraries must
-load), so a damaged file is rebuilt, never loaded.
+the cache is checked before use (`intact_zip`: the zip's own CRCs; `stamped`: the checksums a
+build wrote after it succeeded; compiled libraries must load), so a damaged file is rebuilt,
+never loaded.
 """
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
 import os
 import sys
 import zipfile
@@ -51,3 +54,41 @@ def intact_zip(path: str | Path, members: tuple[str, ...] = (), what: str = "cac
         with contextlib.suppress(OSError):
             path.unlink()
     return ok
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def stamp(path: str | Path, files: dict[str, Path]) -> Path:
+    """After a successful build: write the SHA-256 of each of `files` to the stamp `path`
+    (atomically, so a reader sees a whole stamp or none)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps({k: [str(f), _digest(Path(f))] for k, f in files.items()}, indent=1))
+    os.replace(tmp, path)
+    return path
+
+
+def stamped(path: str | Path, what: str = "cached build") -> dict[str, Path] | None:
+    """The files a stamp lists, if each still has the checksum it was built with; else None,
+    with a one-line notice when a file is damaged or missing (the caller builds again)."""
+    path = Path(path)
+    try:
+        entries = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    out = {}
+    for key, (name, digest) in entries.items():
+        f = Path(name)
+        if not f.is_file() or _digest(f) != digest:
+            print(f"pvpdw: note: the {what} {f} is damaged or missing; building it again", file=sys.stderr)
+            with contextlib.suppress(OSError):
+                path.unlink()
+            return None
+        out[key] = f
+    return out

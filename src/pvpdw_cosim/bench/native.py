@@ -17,7 +17,7 @@ import tempfile
 from importlib import resources
 from pathlib import Path
 
-from pvpdw_cosim.cache import cache_dir
+from pvpdw_cosim.cache import cache_dir, stamp, stamped
 from pvpdw_cosim.errors import BuildError, FMUError
 from pvpdw_cosim.export.ctree import BENCH, cmake_build, export_c
 from pvpdw_cosim.fmu.build import build_key
@@ -31,7 +31,8 @@ def driver() -> Path:
         raise BuildError("the C loop (bench_loop.c) needs POSIX dlopen and clock_gettime")
     source = (resources.files("pvpdw_cosim.fmu_build") / BENCH).read_bytes()
     exe = cache_dir(build_key()) / f"bench_loop-{hashlib.sha256(source).hexdigest()[:12]}"
-    if exe.exists():
+    seal = exe.with_name(exe.name + ".json")
+    if stamped(seal, "benchmark driver") is not None:
         return exe
     work = Path(tempfile.mkdtemp(prefix=".bench-loop-build-", dir=exe.parent))
     export_c(work / "src", bench=True)
@@ -41,6 +42,7 @@ def driver() -> Path:
     tmp = exe.with_name(f".{exe.name}.{os.getpid()}.tmp")
     shutil.copy2(built["bench"], tmp)
     tmp.replace(exe)               # never a half-written program under the final name
+    stamp(seal, {"bench": exe})
     shutil.rmtree(work, ignore_errors=True)   # (kept when the build fails: the log is in it)
     return exe
 

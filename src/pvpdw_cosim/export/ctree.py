@@ -17,7 +17,7 @@ import subprocess
 from importlib import resources
 from pathlib import Path
 
-from pvpdw_cosim.cache import cache_dir
+from pvpdw_cosim.cache import cache_dir, stamp, stamped
 from pvpdw_cosim.errors import BuildError
 from pvpdw_cosim.fmu import build as fmu
 from pvpdw_cosim.fmu import codegen, description
@@ -137,17 +137,16 @@ def ensure_build(variant: str = "plain") -> dict[str, Path]:
     # the FMU's build key does not cover the example and the stress driver: key them here
     drivers = hashlib.sha256(_layer_file(EXAMPLE) + _layer_file(STRESS)).hexdigest()[:12]
     root = cache_dir(fmu.build_key()) / f"ctree-{variant}-{drivers}"
-    done = root / "built.ok"
+    done = root / "built.json"
     build_type, flags = VARIANTS[variant]
-    if done.exists():
-        found = built_outputs(root / "build", build_type)
-        if {"library", "example", "stress"} <= found.keys():
-            return found
+    found = stamped(done, f"C build ({variant})")
+    if found is not None and {"library", "example", "stress"} <= found.keys():
+        return found
     if root.exists():
         shutil.rmtree(root)
     export_c(root / "src", stress=True)
     found = cmake_build(root / "src", root / "build", build_type, flags, stress=True)
-    done.write_text("ok\n")
+    stamp(done, found)   # the checksums of what was built, checked at the next use
     return found
 
 
