@@ -373,3 +373,13 @@ def test_a_damaged_cached_c_build_is_rebuilt_with_a_notice(tmp_path, capsys):
     assert stamped(seal, "C build") is None
     assert "damaged or missing; building it again" in capsys.readouterr().err
     assert not seal.exists()
+
+
+def test_atlas_tol_out_of_range_is_refused_before_a_store_is_made(tmp_path):
+    out = tmp_path / "atlas"
+    one_error_line(pvpdw("atlas", "--grid", "l_T=0:0.1:2", "--grid", "R=0.3,0.4", "--tol", "1",
+                         "--serial", "--out", str(out)), "valid range")
+    assert not out.exists()
+    from pvpdw_cosim.atlas.grid import Settings
+    with pytest.raises(InputError, match="valid range"):
+        Settings(tol=1e-30)

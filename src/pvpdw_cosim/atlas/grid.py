@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.params import convert
 
 MAX_VALUES = 100_000   # per axis: far beyond any map one would compute
 
@@ -110,6 +111,7 @@ class Settings:
             x = getattr(self, name)
             if not (math.isfinite(x) and x > 0):
                 raise InputError(f"{name.replace('_', '-')} must be a positive number, got {x}")
+        convert("tol", self.tol)   # the FMU's own range for its solver tolerance
         if self.max_transient < 0:
             raise InputError(f"--max-transient must be >= 0, got {self.max_transient}")
         if self.record < 2:

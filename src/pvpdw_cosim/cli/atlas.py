@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import shlex
 
-from pvpdw_cosim.cli.args import count, positive, positive_int, state
+from pvpdw_cosim.cli.args import count, positive, positive_int, state, tolerance
 
 # defaults of pvpdw_cosim.atlas.grid.Settings (tests/test_atlas.py checks that they agree)
 SIM_TOL = 1e-10
@@ -93,7 +93,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", type=state, metavar="TH1,TH2,DTH1,DTH2",
                    help="post-impact state at the first cell (default: the collocation "
                         "solver's 1-period gait there)")
-    p.add_argument("--tol", type=positive, default=SIM_TOL,
+    p.add_argument("--tol", type=tolerance, default=SIM_TOL,
                    help=f"solver tolerance of the FMU (default {SIM_TOL:g})")
     p.add_argument("--period-tol", type=positive, default=PERIOD_TOL,
                    help=f"max spread of post-impact states within a period class (default {PERIOD_TOL:g})")
