@@ -20,16 +20,31 @@ from pvpdw_cosim.errors import InputError
 ENV = "PVPDW_CACHE"
 
 
+_WRITABLE: set[Path] = set()   # folders this process has made and written into
+
+
+def writable_folder(path: str | Path) -> Path:
+    """`path` as a folder this process can write: made if needed (every call) and probed with a
+    file (once per folder and process). OSError when it cannot be (the callers name what it
+    was for)."""
+    folder = Path(path)
+    key = folder.absolute()
+    folder.mkdir(parents=True, exist_ok=True)
+    if key not in _WRITABLE:
+        probe = folder / f".pvpdw-write-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        _WRITABLE.add(key)
+    return folder
+
+
 def cache_dir(*parts: str) -> Path:
     """A folder in the cache (made if needed); InputError names the variable if it is unusable."""
     env = os.environ.get(ENV)
     root = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pvpdw-cosim"
     path = root.joinpath(*parts)
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f".probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
+        writable_folder(path)
     except OSError as e:
         source = f"${ENV} = {env}" if env else f"the default cache {root} (set ${ENV} to move it)"
         raise InputError(f"cannot use {source}: {e.strerror or e}") from None

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 from pathlib import Path
 
 from pvpdw_cosim.errors import InputError
@@ -135,15 +134,12 @@ def add_param(p: argparse.ArgumentParser, help_text: str | None = None) -> None:
 def output_dir(path: str | Path) -> Path:
     """A folder the command will write into: made now and probed, so an unwritable place is
     refused before the work starts, not after it."""
+    from pvpdw_cosim.cache import writable_folder
     folder = Path(path)
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".pvpdw-write-probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
+        return writable_folder(folder)
     except OSError as e:
         raise InputError(f"cannot write into {folder}: {e.strerror or e}") from None
-    return folder
 
 
 def output_file(path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:
