@@ -238,7 +238,7 @@ class Simulator:
             new = self._step_count()
             if ok and new > count + 1:
                 if series_dt:
-                    raise ValueError(f"series_dt = {series_dt} s holds two heel strikes (at t = "
+                    raise InputError(f"series_dt = {series_dt} s holds two heel strikes (at t = "
                                      f"{self.time:.6g} s); use a shorter series_dt")
                 # two heel strikes in one communication step: redo it in halves
                 self.fmu.setFMUstate(saved)

@@ -21,6 +21,8 @@ import fmpy
 import numpy as np
 from fmpy.util import read_csv
 
+from pvpdw_cosim.errors import DataError
+
 START_TIME = 0.0
 STOP_TIME = 10.0
 STEP_SIZE = 0.01
@@ -97,11 +99,11 @@ def read_opt(path: str | Path) -> dict[str, float]:
             opts[segments[0]] = float(segments[1])
     for key in ("StepSize", "StartTime", "StopTime", "RelTol"):
         if key not in opts:
-            raise ValueError(f"{path}: missing element {key!r}")
+            raise DataError(f"{path}: missing element {key!r}")
     if not opts["StartTime"] < opts["StopTime"]:
-        raise ValueError(f"{path}: StartTime must be < StopTime")
+        raise DataError(f"{path}: StartTime must be < StopTime")
     if not 0 <= opts["StepSize"] <= opts["StopTime"] - opts["StartTime"]:
-        raise ValueError(f"{path}: StepSize must be >= 0 and <= StopTime - StartTime")
+        raise DataError(f"{path}: StepSize must be >= 0 and <= StopTime - StartTime")
     return opts
 
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pvpdw_cosim.errors import DataError
 from pvpdw_cosim.periodic.continuation import Analysis, Branch
 from pvpdw_cosim.plots import subplots
 
@@ -24,13 +25,13 @@ def read_sweep(path: Path) -> tuple[np.ndarray, np.ndarray]:
         pairs = [(r["value"], a) for r in read_records(data) if not r["fell"]
                  for a in r["steps"].get("alpha", [])]
         if not pairs:
-            raise ValueError(f"{path}: the sweep has no recorded steps")
+            raise DataError(f"{path}: the sweep has no recorded steps")
         x, y = zip(*pairs)
         return np.array(x, dtype=float), np.array(y, dtype=float)
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     if not rows or not {"param", "alpha"} <= set(rows[0]):
-        raise ValueError(f"{path}: expected a CSV with columns param, alpha")
+        raise DataError(f"{path}: expected a CSV with columns param, alpha")
     return (np.array([float(r["param"]) for r in rows]), np.array([float(r["alpha"]) for r in rows]))
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
+from pvpdw_cosim.errors import GaitNotFound
 from pvpdw_cosim.plots import stick, subplots
 from pvpdw_cosim.records import find_sweeps, load_sweep, rows, write_csv
 from pvpdw_cosim.steady.analysis import doubling_bracket, fall_value, first_doubling
@@ -206,7 +207,7 @@ def fig6(sweeps: Mapping[float, tuple[dict, list[dict]]], out: Path) -> Path:
 def two_period_gait(sim, opts: FigureOptions, params: Mapping[str, float] | None = None):
     g, run = steady(sim, params, opts, n_steps=4, dt=0.01)
     if g.period != 2:
-        raise RuntimeError(f"expected a 2-period gait for {params or 'Table I'}, got {g.period}")
+        raise GaitNotFound(f"expected a 2-period gait for {params or 'Table I'}, got {g.period}")
     return g, run
 
 

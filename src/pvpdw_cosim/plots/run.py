@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.plots import subplots
 from pvpdw_cosim.simulate import Run
 
@@ -10,7 +11,7 @@ from pvpdw_cosim.simulate import Run
 def plot_run(run: Run, path: str | Path, title: str = "") -> Path:
     """Angles, angular velocities and mechanical energy against time, heel strikes marked."""
     if run.series is None:
-        raise ValueError("the run has no time series; simulate with series_dt")
+        raise InputError("the run has no time series; simulate with series_dt")
     s = run.series
     t = s["time"]
     fig, axes = subplots(3, 1, figsize=(9, 8), sharex=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from pvpdw_cosim.errors import GaitNotFound
+from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.params import robot, table_params
 from pvpdw_cosim.simulate import Run, Simulator
 from pvpdw_cosim.steady.approach import approach as walk_there
@@ -32,7 +32,7 @@ def find_steady_gait(sim: Simulator, params: Mapping[str, float] | None = None,
     `transient` steps until they do or `max_transient` steps have been simulated.
     """
     if approach not in ("auto", "always", "never"):
-        raise ValueError(f"approach must be auto, always or never, got {approach!r}")
+        raise InputError(f"approach must be auto, always or never, got {approach!r}")
     target = robot(params)
     notes: list[str] = []
     g = None

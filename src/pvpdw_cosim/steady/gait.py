@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from pvpdw_cosim.cycle import cycle_values, not_a_gait
+from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.params import default_state, robot
 from pvpdw_cosim.simulate import Simulator
 from pvpdw_cosim.steady.period import PERIOD_TOL, detect_period
@@ -70,7 +71,7 @@ def settle(sim: Simulator, params: Mapping[str, float] | None, state: Sequence[f
            tol: float | None = None, period_tol: float = PERIOD_TOL) -> Gait:
     """One run of `transient + record` steps from `state`; the period of the last `record`."""
     if transient < 0 or record < 1:
-        raise ValueError(f"need transient >= 0 and record >= 1, got {transient} and {record}")
+        raise InputError(f"need transient >= 0 and record >= 1, got {transient} and {record}")
     p = robot(params)
     start = tuple(state) if state is not None else default_state()
     r = sim.run(n_steps=transient + record, state=start, params=p, tol=tol)
