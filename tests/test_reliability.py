@@ -383,3 +383,28 @@ def test_atlas_tol_out_of_range_is_refused_before_a_store_is_made(tmp_path):
     from pvpdw_cosim.atlas.grid import Settings
     with pytest.raises(InputError, match="valid range"):
         Settings(tol=1e-30)
+
+
+def test_ctrl_c_during_curve_keeps_the_points_and_exits_130(tmp_path):
+    p = subprocess.Popen(PVPDW + ["curve", "--kind", "pd", "--params", "l_T,R", "--from", "l_T=0.19,R=0.3",
+                                  "--range", "R=0.05:0.7", "--no-progress", "--out", str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(7.0)   # the start (located by continuation) and some points of the curve
+    assert p.poll() is None, "the curve ended before it could be interrupted"
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "pvpdw: interrupted" in err and "Traceback" not in err, err
+    data = json.loads((tmp_path / "curve.json").read_text())
+    assert data["interrupted"] and len(data["points"]) >= 2
+
+
+def test_an_interrupt_request_ends_with_its_context_and_nests():
+    from pvpdw_cosim.periodic.continuation import interrupt_requested, stop_on_interrupt
+    with stop_on_interrupt():
+        with stop_on_interrupt():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.1)
+            assert interrupt_requested()
+        assert interrupt_requested()   # the inner context does not drop the outer's request
+    assert not interrupt_requested()   # a later trace outside any context must not stop
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -7,10 +7,9 @@ import sys
 import time
 from pathlib import Path
 
+from pvpdw_cosim.cli import INTERRUPTED
 from pvpdw_cosim.cli.args import add_param, number, parameters, period, positive, positive_int
 from pvpdw_cosim.errors import InputError
-
-INTERRUPTED = 130   # as the CLI's Ctrl-C status
 
 # collocation defaults (periodic.collocation.Scheme; tests/test_layout.py checks they agree)
 ELEMENTS, DEGREE, POINTS = 30, 4, "legendre"

@@ -257,7 +257,7 @@ def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tupl
         sink.append(branch)
     ds, cur = settings.ds, first
     while not branch.end:
-        if _STOP.is_set():   # Ctrl-C, taken here between two points rather than inside CasADi
+        if interrupt_requested():   # Ctrl-C, taken here between two points, not inside CasADi
             raise KeyboardInterrupt
         if len(branch.points) >= settings.max_points:
             branch.end = "max_points"
@@ -363,23 +363,35 @@ def first_point(system: BranchSystem, gait: PeriodicGait, direction: float) -> B
 
 
 _STOP = threading.Event()
+_DEPTH = [0]   # nested stop_on_interrupt contexts (a curve's start continues a branch)
+
+
+def interrupt_requested() -> bool:
+    """Ctrl-C was pressed inside stop_on_interrupt: stop at the next point."""
+    return _STOP.is_set()
 
 
 @contextlib.contextmanager
 def stop_on_interrupt():
     """While continuing, Ctrl-C (SIGINT) asks the loop to stop at the next point: a
     KeyboardInterrupt raised inside a CasADi call would come out as a RuntimeError, and the
-    points traced so far are kept. Only in the main thread (where signals arrive)."""
-    _STOP.clear()
+    points traced so far are kept. Only in the main thread (where signals arrive); nested
+    contexts share the outermost one's request, which is cleared when it ends."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.getsignal(signal.SIGINT)
-    signal.signal(signal.SIGINT, lambda signum, frame: _STOP.set())
+    _DEPTH[0] += 1
+    if _DEPTH[0] == 1:
+        _STOP.clear()
+        old = signal.getsignal(signal.SIGINT)
+        signal.signal(signal.SIGINT, lambda signum, frame: _STOP.set())
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        _DEPTH[0] -= 1
+        if _DEPTH[0] == 0:
+            signal.signal(signal.SIGINT, old)
+            _STOP.clear()
 
 
 def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float] | None = None, *,
@@ -441,9 +453,10 @@ def analyse(name: str, start: float, stop: float, overrides: Mapping[str, float]
             branches[-1].end = "interrupted"
         return Analysis(name, start, stop, base, branches, interrupted=True)
     finally:
+        late = interrupt_requested()   # read before the context ends (it clears the request)
         stack.close()
         bar.close()
-    if _STOP.is_set():   # interrupted while the last branch was being finished
+    if late:   # interrupted while the last branch was being finished
         return Analysis(name, start, stop, base, branches, interrupted=True)
     return Analysis(name, start, stop, base, branches)
 

@@ -72,7 +72,17 @@ from pvpdw_cosim.progress import Progress
 
 from . import stability
 from .collocation import Scheme
-from .continuation import Bifurcation, Settings, branch_system, first_point, locate, solve_periodic_gait, trace
+from .continuation import (
+    Bifurcation,
+    Settings,
+    branch_system,
+    first_point,
+    interrupt_requested,
+    locate,
+    solve_periodic_gait,
+    stop_on_interrupt,
+    trace,
+)
 from .curve_system import (
     DEFAULT_SCHEME,
     KINDS,
@@ -86,6 +96,7 @@ NOT_TRACEABLE = ("early_strike", "fall")    # on/off margins: located, never tra
 VANISH = 1e-6       # margins this small at a located loss of validity vanish with it
 OPEN_BOUND = 1e-9   # how far inside an open bound of the table (R > 0) a curve stops
 STALL, STALL_POINTS = 1e-5, 10   # both parameters move less than STALL over so many points
+INTERRUPTED = "interrupted (Ctrl-C): the points traced so far"
 KIND_NAMES = {"pd": "period doubling", "fold": "fold", "validity": "loss of validity"}
 
 
@@ -120,6 +131,7 @@ class Curve:
     margin: tuple[str, int] | None = None
     seconds: float = 0.0
     iterations: int = 0
+    interrupted: bool = False   # Ctrl-C: the points traced so far
 
     def to_dict(self) -> dict:
         """The curve's JSON: kind, params, period, points, events (and what else it knows)."""
@@ -128,6 +140,7 @@ class Curve:
                 "margin": None if self.margin is None else {"name": self.margin[0], "step": self.margin[1]},
                 "points": [pt.record() for pt in self.points],
                 "events": [e.record() for e in self.events], "ends": self.ends,
+                "interrupted": self.interrupted,
                 "seconds": self.seconds, "newton_iterations": self.iterations}
 
 
@@ -251,6 +264,9 @@ def _half_curve(system: CurveSystem, pb: np.ndarray, first: CurvePoint,
     points, events, end = [first], [], ""
     ds, cur = settings.ds, first
     while not end:
+        if interrupt_requested():   # Ctrl-C: keep the points so far (continuation.stop_on_interrupt)
+            end = INTERRUPTED
+            break
         if len(points) >= settings.max_points:
             end = f"stopped after {settings.max_points} points (max_points)"
             break
@@ -459,6 +475,18 @@ def trace_curve(kind: str, names: Sequence[str], start: Mapping[str, float], *, 
     and runs in both `directions` (+1: names[1] increasing at the start) until the `ranges`
     (default: the variable table's) end or the curve stops. `fixed` sets other parameters.
     """
+    with stop_on_interrupt():   # Ctrl-C keeps the points so far (Curve.interrupted)
+        return _trace_curve(kind, names, start, period=period, fixed=fixed, ranges=ranges,
+                            margin=margin, scheme=scheme, codegen=codegen, settings=settings,
+                            directions=directions, progress=progress)
+
+
+def _trace_curve(kind: str, names: Sequence[str], start: Mapping[str, float], *, period: int = 1,
+                 fixed: Mapping[str, float] | None = None,
+                ranges: Mapping[str, tuple[float, float]] | None = None, margin: str | None = None,
+                scheme: Scheme = DEFAULT_SCHEME, codegen: bool = False,
+                settings: CurveSettings | None = None, directions: Sequence[float] = (1.0, -1.0),
+                progress: bool = False) -> Curve:
     t0 = time.perf_counter()
     settings = settings or CurveSettings()
     if kind not in KINDS:
@@ -508,6 +536,8 @@ def trace_curve(kind: str, names: Sequence[str], start: Mapping[str, float], *, 
             pt = CurvePoint(first.gait, first.z, d * first.tangent, system)
             halves.append(_half_curve(system, pb, pt, box, settings, bar,
                                       sum(len(h[0]) for h in halves)))
+            if halves[-1][2] == INTERRUPTED:
+                break
     finally:
         bar.close()
     begin = CurveEvent("start", first, f"{KIND_NAMES[kind]} located by continuation in {names[0]} "
@@ -521,7 +551,7 @@ def trace_curve(kind: str, names: Sequence[str], start: Mapping[str, float], *, 
             points = list(reversed(pts[1:])) + points
             events = [CurveEvent("end", pts[-1], end), *reversed(evs)] + events
     return Curve(kind, names, period, fixed, points, events, ends, mg,
-                 time.perf_counter() - t0, system.iterations)
+                 time.perf_counter() - t0, system.iterations, interrupted=INTERRUPTED in ends)
 
 
 def _ranges(names: tuple[str, str], given: Mapping[str, tuple[float, float]],
