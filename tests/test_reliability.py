@@ -408,3 +408,31 @@ def test_an_interrupt_request_ends_with_its_context_and_nests():
         assert interrupt_requested()   # the inner context does not drop the outer's request
     assert not interrupt_requested()   # a later trace outside any context must not stop
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_two_copies_writing_one_system_file_leave_a_whole_archive(tmp_path):
+    """`pvpdw system` twice at once into one folder: each archive is written beside it and
+    moved into place whole (a shared temporary name mixed the two into a corrupt zip)."""
+    procs = [subprocess.Popen(PVPDW + ["system", "stabilized", *extra, "--out", str(tmp_path)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for extra in ([], ["--param", "l_T=0.25"], [], ["--param", "l_T=0.25"])]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    with zipfile.ZipFile(tmp_path / "stabilized.ssp") as z:
+        assert z.testzip() is None and "SystemStructure.ssd" in z.namelist()
+    assert [f.name for f in tmp_path.iterdir()] == ["stabilized.ssp"]
+
+
+def test_replacing_writes_whole_files_or_none(tmp_path):
+    from pvpdw_cosim.records import replacing
+    target = tmp_path / "a.csv"
+    target.write_text("old\n")
+    with pytest.raises(RuntimeError), replacing(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("the writer failed")
+    assert target.read_text() == "old\n" and sorted(tmp_path.iterdir()) == [target]
+    with replacing(target) as tmp:
+        assert tmp.suffix == ".csv" and tmp.parent == tmp_path
+        tmp.write_text("new\n")
+    assert target.read_text() == "new\n" and sorted(tmp_path.iterdir()) == [target]

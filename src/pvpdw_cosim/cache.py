@@ -16,6 +16,7 @@ import zipfile
 from pathlib import Path
 
 from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.records import replacing
 
 ENV = "PVPDW_CACHE"
 
@@ -83,9 +84,8 @@ def stamp(path: str | Path, files: dict[str, Path]) -> Path:
     """After a successful build: write the SHA-256 of each of `files` to the stamp `path`
     (atomically, so a reader sees a whole stamp or none)."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({k: [str(f), _digest(Path(f))] for k, f in files.items()}, indent=1))
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        tmp.write_text(json.dumps({k: [str(f), _digest(Path(f))] for k, f in files.items()}, indent=1))
     return path
 
 

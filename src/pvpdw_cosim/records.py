@@ -7,13 +7,14 @@ record as columns (`columns`/`rows`).
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import json
 import os
 import platform
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
 
@@ -109,13 +110,25 @@ def read_json(path: str | Path) -> dict:
     return data
 
 
+@contextlib.contextmanager
+def replacing(path: str | Path) -> Iterator[Path]:
+    """A temporary file beside `path`, of this process (the suffix kept, for writers that
+    read the format from it). When the block ends it replaces `path` in one step, so a reader
+    or a second writer never sees half a file; when the block fails it is removed."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def write_json_atomic(path: str | Path, data: Mapping) -> Path:
     """Write a JSON file so that a reader sees the old or the new file, never half of one."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-    return path
+    with replacing(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+    return Path(path)
 
 
 def load_sweep(meta_path: str | Path) -> tuple[dict, list[dict]]:

@@ -22,6 +22,7 @@ from pvpdw_cosim.errors import BuildError, FMUError
 from pvpdw_cosim.export.ctree import BENCH, cmake_build, export_c
 from pvpdw_cosim.fmu.build import build_key
 from pvpdw_cosim.params import STATES, default_state
+from pvpdw_cosim.records import replacing
 from pvpdw_cosim.simulate import COMM_STEP_FRACTION, FIRST_COMM_STEP, MIN_COMM_STEP, PLUS, STEP_FIELDS
 
 
@@ -39,9 +40,8 @@ def driver() -> Path:
     built = cmake_build(work / "src", work / "build", "Release", bench=True)
     if "bench" not in built:
         raise BuildError(f"the build finished but bench_loop is not in {work / 'build'}")
-    tmp = exe.with_name(f".{exe.name}.{os.getpid()}.tmp")
-    shutil.copy2(built["bench"], tmp)
-    tmp.replace(exe)               # never a half-written program under the final name
+    with replacing(exe) as tmp:    # never a half-written program under the final name
+        shutil.copy2(built["bench"], tmp)
     stamp(seal, {"bench": exe})
     shutil.rmtree(work, ignore_errors=True)   # (kept when the build fails: the log is in it)
     return exe

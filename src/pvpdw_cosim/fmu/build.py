@@ -24,6 +24,7 @@ from pvpdw_cosim.cache import cache_dir, intact_zip
 from pvpdw_cosim.errors import BuildError, InputError
 from pvpdw_cosim.fmu import codegen, description
 from pvpdw_cosim.fmu.model import BIPED, FMUModel
+from pvpdw_cosim.records import replacing
 
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 LAYER_FILES = tuple(BIPED.layer)
@@ -155,18 +156,13 @@ def _build(out: Path, work: Path, with_sources: bool, model: FMUModel) -> Path:
     xml = description.model_description(
         model.table, guid, model.functions("")[model.jacobian],
         source_files=source_files(tree) if with_sources else None, model=model)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", xml)
-            z.write(lib, f"binaries/{fmpy.platform}/{lib.name}")
-            if with_sources:
-                for f in sorted(tree.iterdir()):
-                    if f.is_file():
-                        z.write(f, f"sources/{f.name}")
-        tmp.replace(out)  # never leave a half-written FMU under the final name
-    finally:
-        tmp.unlink(missing_ok=True)
+    with replacing(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("modelDescription.xml", xml)   # (never a half-written FMU under its name)
+        z.write(lib, f"binaries/{fmpy.platform}/{lib.name}")
+        if with_sources:
+            for f in sorted(tree.iterdir()):
+                if f.is_file():
+                    z.write(f, f"sources/{f.name}")
     shutil.rmtree(work, ignore_errors=True)  # (kept when the build fails: the log is in it)
     return out
 

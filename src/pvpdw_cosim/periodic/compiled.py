@@ -19,6 +19,7 @@ import casadi as ca
 
 from pvpdw_cosim.cache import cache_dir
 from pvpdw_cosim.errors import BuildError
+from pvpdw_cosim.records import replacing
 
 CFLAGS = ("-O2", "-shared", "-fPIC")
 
@@ -46,11 +47,9 @@ def compile_with_jacobian(f: ca.Function, compiler: str | None = None) -> ca.Fun
                 print(f"pvpdw: note: the compiled library {lib} does not load; compiling it again",
                       file=sys.stderr)
                 lib.unlink(missing_ok=True)
-        partial = lib.with_suffix(f".{os.getpid()}.tmp")
-        r = subprocess.run([cc, *CFLAGS, "-o", str(partial), str(source), "-lm"],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            partial.unlink(missing_ok=True)
-            raise BuildError(f"{cc} could not compile the collocation code:\n{r.stderr[-2000:]}")
-        partial.replace(lib)   # atomic: parallel builds never load a half-written file
+        with replacing(lib) as partial:   # parallel builds never load a half-written file
+            r = subprocess.run([cc, *CFLAGS, "-o", str(partial), str(source), "-lm"],
+                               capture_output=True, text=True)
+            if r.returncode != 0:
+                raise BuildError(f"{cc} could not compile the collocation code:\n{r.stderr[-2000:]}")
     return ca.external(f.name(), str(lib))

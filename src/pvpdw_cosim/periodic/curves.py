@@ -69,6 +69,7 @@ import numpy as np
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.progress import Progress
+from pvpdw_cosim.records import replacing
 
 from . import stability
 from .collocation import Scheme
@@ -626,9 +627,10 @@ def write_curve(curve: Curve, out_dir: str | Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = {"json": out / "curve.json", "points": out / "curve.csv", "events": out / "events.csv"}
     data = curve.to_dict()
-    paths["json"].write_text(json.dumps(data, indent=1))
+    with replacing(paths["json"]) as tmp:   # each file whole, whoever else writes here
+        tmp.write_text(json.dumps(data, indent=1))
     n1, n2 = curve.params
-    with open(paths["points"], "w", newline="") as f:
+    with replacing(paths["points"]) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, point_columns(curve))
         w.writeheader()
         for rec in data["points"]:
@@ -641,7 +643,7 @@ def write_curve(curve: Curve, out_dir: str | Path) -> dict[str, Path]:
                                                       for m in rec["other_multipliers"]),
                         "others_inside": int(rec["others_inside"]), "valid": int(rec["valid"]),
                         **rec["margins"]})
-    with open(paths["events"], "w", newline="") as f:
+    with replacing(paths["events"]) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, ("type", n1, n2, "detail", "alpha"))
         w.writeheader()
         for rec in data["events"]:

@@ -34,7 +34,9 @@ def subplots(*args, figsize=None, dpi=None, **kw):
 
 def save(fig: Figure, path: str | Path, dpi: float = 110) -> Path:
     """Write the figure (format from the suffix) and return its path."""
+    from pvpdw_cosim.records import replacing
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    with replacing(path) as tmp:   # a second run writing the same figure never mixes with this one
+        fig.savefig(tmp, dpi=dpi)
     return path

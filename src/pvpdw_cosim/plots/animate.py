@@ -9,6 +9,7 @@ from matplotlib.animation import PillowWriter
 
 from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.plots import stick, subplots
+from pvpdw_cosim.records import replacing
 
 
 def animate_gait(sim, params: Mapping[str, float] | None, path: str | Path, n_steps: int = 4,
@@ -62,7 +63,7 @@ def animate_gait(sim, params: Mapping[str, float] | None, path: str | Path, n_st
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = PillowWriter(fps=fps)
-    with writer.saving(fig, str(path), dpi):   # one draw per frame
+    with replacing(path) as tmp, writer.saving(fig, str(tmp), dpi):   # one draw per frame
         for i in range(n):
             frame(i)
             writer.grab_frame()

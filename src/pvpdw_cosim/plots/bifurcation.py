@@ -8,7 +8,7 @@ import numpy as np
 
 from pvpdw_cosim.errors import DataError
 from pvpdw_cosim.periodic.continuation import Analysis, Branch
-from pvpdw_cosim.plots import subplots
+from pvpdw_cosim.plots import save, subplots
 
 MARKERS = {"PD": ("o", "red"), "fold": ("s", "black"), "NS": ("D", "magenta"),
            "invalid": ("x", "black")}
@@ -93,7 +93,4 @@ def bifurcation_diagram(analysis: Analysis, path: Path, sweep: Path | None = Non
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    return path
+    return save(fig, path, dpi=130)

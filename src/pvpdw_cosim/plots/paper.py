@@ -24,7 +24,7 @@ import matplotlib
 import numpy as np
 
 from pvpdw_cosim.errors import GaitNotFound
-from pvpdw_cosim.plots import stick, subplots
+from pvpdw_cosim.plots import save, stick, subplots
 from pvpdw_cosim.records import find_sweeps, load_sweep, rows, write_csv
 from pvpdw_cosim.steady.analysis import doubling_bracket, fall_value, first_doubling
 from pvpdw_cosim.steady.find import walk_steady_gait
@@ -50,8 +50,7 @@ class FigureOptions:
 
 # ---------------------------------------------------------------------------- helpers
 def _save(fig, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
-    return path
+    return save(fig, path, dpi=DPI)
 
 
 def steady(sim, params: Mapping[str, float] | None, opts: FigureOptions, n_steps: int,

@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pvpdw_cosim.errors import InputError
-from pvpdw_cosim.plots import subplots
+from pvpdw_cosim.plots import save, subplots
 from pvpdw_cosim.simulate import Run
 
 
@@ -32,6 +32,4 @@ def plot_run(run: Run, path: str | Path, title: str = "") -> Path:
         ax.grid(alpha=0.3)
     axes[0].set_title(title or "PVPDW biped")
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    return path
+    return save(fig, path, dpi=110)

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pvpdw_cosim.errors import DataError
+from pvpdw_cosim.records import replacing
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -128,12 +129,10 @@ def write_ssp(system: System, out_dir: str | Path) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{system.name}.ssp"
-    tmp = path.with_name(f".{path.name}.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    with replacing(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr(SSD_NAME, ssd_text(system))
         for fmu in sorted({c.fmu for c in system.components}):
             z.write(fmu, f"resources/{fmu.name}")
-    tmp.replace(path)
     return path
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from pvpdw_cosim.params import STATES
+from pvpdw_cosim.records import replacing
 from pvpdw_cosim.systems.catalog import make_system
 from pvpdw_cosim.systems.master import Master, run_libcosim
 from pvpdw_cosim.systems.ssp import System, write_ssp
@@ -311,7 +312,8 @@ def run_all(out_dir: str | Path, quick: bool = False) -> dict:
         if above:
             res["lT_upper_edge"] = refine_edge(top, min(above), iters=3 if quick else 6)
     res["impulse"] = impulse_rejection(iters=6 if quick else 12)
-    (out_dir / "systems_study.json").write_text(json.dumps(res, indent=1, default=float))
+    with replacing(out_dir / "systems_study.json") as tmp:
+        tmp.write_text(json.dumps(res, indent=1, default=float))
     res["figures"] = [str(communication_step_figure(comm, out_dir / "systems_commstep.png")),
                       str(hold_figure(holds["jacobi"], out_dir / "systems_hold.png")),
                       str(lT_figure(rows, out_dir / "systems_lT.png", doubling=0.18611988))]
