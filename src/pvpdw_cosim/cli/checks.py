@@ -50,7 +50,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("memcheck", help="valgrind, AddressSanitizer and ThreadSanitizer checks",
                        description="Instantiate / simulate / free cycles under valgrind and "
                        "AddressSanitizer, several instances in one thread and in threads under "
-                       "ThreadSanitizer (builds the C stress driver; about 30 s).")
+                       "ThreadSanitizer (builds the C stress driver once; then about 6 s).")
     p.add_argument("--cycles", type=count, default=1000, help="cycles per run (default 1000)")
     p.add_argument("--threads", type=positive_int, default=8, help="threads (default 8)")
     p.add_argument("--skip-valgrind", action="store_true", help="only the sanitizer checks")

@@ -120,7 +120,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                        description="Run the measurements of docs/systems.md (communication step, "
                        "masters, holding the 1-period gait, the l_T range for R = 0.3, torque "
                        "pulses) and write systems_study.json and three figures to --out "
-                       "(about 5 minutes on 2 cores; --quick: a coarse version).")
+                       "(about 1.5 minutes on 2 cores; --quick: a coarse version).")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--quick", action="store_true", help="fewer step sizes and l_T values")
     p.set_defaults(func=cmd_system_study)
