@@ -87,15 +87,6 @@ def cpu_time(fn: Callable[[], object]) -> tuple[float, object]:
     return time.process_time() - t0, out
 
 
-def cpu_repeats(fn: Callable[[], object], repeats: int) -> tuple[list[float], object]:
-    """CPU seconds of `repeats` calls of fn, and the last result."""
-    times, out = [], None
-    for _ in range(repeats):
-        t, out = cpu_time(fn)
-        times.append(t)
-    return times, out
-
-
 def wall_repeats(fn: Callable[[], object], repeats: int) -> tuple[list[float], list[float], object]:
     """Wall seconds and CPU seconds of this process for `repeats` calls of fn, and the last result."""
     wall, cpu, out = [], [], None

@@ -250,7 +250,3 @@ def casadi_walk(fmu_path: str | Path, n_steps: int = 10, tol: float = 1e-12,
             xk = x_plus
     return records
 
-
-def casadi_version() -> str:
-    import casadi as ca
-    return ca.__version__

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from pvpdw_cosim.errors import DataError
-from pvpdw_cosim.periodic.continuation import Analysis, Branch
+from pvpdw_cosim.periodic.continuation import Analysis
 from pvpdw_cosim.plots import save, subplots
 
 MARKERS = {"PD": ("o", "red"), "fold": ("s", "black"), "NS": ("D", "magenta"),
@@ -45,10 +45,6 @@ def _draw(ax, x: np.ndarray, y: np.ndarray, stable: np.ndarray, color: str, labe
                     ls="-" if seg_stable[start] else "--", label=label)
             label = None
             start = i
-
-
-def _series(branch: Branch, key: str) -> np.ndarray:
-    return np.array([pt.record("")[key] for pt in branch.points], dtype=float)
 
 
 def bifurcation_diagram(analysis: Analysis, path: Path, sweep: Path | None = None) -> Path:

@@ -51,13 +51,6 @@ def leg_outline(hip: np.ndarray, centre: np.ndarray, theta: float, R: float,
     return [np.hstack([hip[:, None], centre[:, None]]), arc]
 
 
-def series_poses(series: Mapping[str, np.ndarray], p: Mapping[str, float],
-                 idx=None) -> list[Pose]:
-    idx = range(len(series["time"])) if idx is None else idx
-    return [pose(series["x_hip"][i], series["y_hip"][i], series["theta1"][i],
-                 series["theta2"][i], series["theta3"][i], p) for i in idx]
-
-
 def draw(ax, ps: Pose, colors=("C0", "C1"), torso_color="k", lw: float = 1.5,
          alpha: float = 1.0, swap: bool = False, torso: bool = True, closed: bool = False) -> None:
     """Draw a pose; `swap` exchanges the two legs' colours (to follow each physical leg)."""
