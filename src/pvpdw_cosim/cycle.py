@@ -26,6 +26,17 @@ MIN_ALPHA = 1e-3        # rad: half inter-leg angle below which the biped is at 
 MIN_BALANCE = -0.01     # restored minus lost energy over a window, relative to the loss
 
 
+def smallest_step(steps: Sequence[Mapping]) -> float:
+    """The smallest half inter-leg angle (alpha or alpha_prev) of the steps, in rad."""
+    return min(min(float(s["alpha"]), float(s["alpha_prev"])) for s in steps)
+
+
+def at_rest(steps: Sequence[Mapping]) -> bool:
+    """The steps have shrunk below MIN_ALPHA: the biped is at rest, and waiting longer will
+    not give it a period."""
+    return bool(steps) and smallest_step(steps) < MIN_ALPHA
+
+
 def not_a_gait(steps: Sequence[Mapping], settled: bool) -> str | None:
     """Why the steps are no gait, or None. Steps shorter than MIN_ALPHA (about 2 mm) are the
     biped coming to rest; and a motion that has not settled, whose steps shrink one after the
@@ -34,9 +45,8 @@ def not_a_gait(steps: Sequence[Mapping], settled: bool) -> str | None:
     gaits do not exist."""
     if not steps:
         return None
-    alpha = min(min(float(s["alpha"]), float(s["alpha_prev"])) for s in steps)
-    if alpha < MIN_ALPHA:
-        return (f"no gait: the steps have shrunk to alpha = {alpha:.3g} rad (below {MIN_ALPHA:g} rad): "
+    if at_rest(steps):
+        return (f"no gait: the steps have shrunk to alpha = {smallest_step(steps):.3g} rad (below {MIN_ALPHA:g} rad): "
                 "the biped is at rest, not walking")
     lost = sum(float(s["E_loss"]) for s in steps)
     restored = sum(float(s["dE"]) for s in steps)

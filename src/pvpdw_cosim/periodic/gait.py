@@ -9,7 +9,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from pvpdw_cosim import params as parameters
-from pvpdw_cosim.cycle import MIN_ALPHA, cycle_values
+from pvpdw_cosim.cycle import MIN_ALPHA, cycle_values, smallest_step
 from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.model import biped
 from pvpdw_cosim.model.variables import load
@@ -249,8 +249,7 @@ def solve_gait(k: int, p: np.ndarray, W0: np.ndarray, scheme: Scheme = Scheme(),
                            f"failed after {info['iterations']} iterations)")
     gait = PeriodicGait(k, p, W, bvp.step, info)
     if gait.margins["step"] <= 0:
-        alpha = min(min(s["alpha"], s["alpha_prev"]) for s in gait.steps)
-        raise GaitNotFound(f"no gait: the only solution has alpha = {alpha:.3g} rad (below "
+        raise GaitNotFound(f"no gait: the only solution has alpha = {smallest_step(gait.steps):.3g} rad (below "
                            f"{MIN_ALPHA:g} rad), the biped at rest, not walking")
     return gait
 

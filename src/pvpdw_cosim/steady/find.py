@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
+from pvpdw_cosim.cycle import at_rest
 from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.params import robot, table_params
 from pvpdw_cosim.simulate import Run, Simulator
@@ -52,7 +53,7 @@ def find_steady_gait(sim: Simulator, params: Mapping[str, float] | None = None,
     total = g.n_steps
     chunk = max(transient, record)
     while (not g.fell and g.period is None and max_transient is not None
-           and not (g.no_gait and "at rest" in g.no_gait)
+           and not at_rest(g.steps)
            and total - record < max_transient):
         more = settle(sim, g.params, g.state, chunk - record, record, tol, period_tol)
         more.approach = g.approach
