@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.params import convert
+from pvpdw_cosim.simulate import DEFAULT_TOL
 
 MAX_VALUES = 100_000   # per axis: far beyond any map one would compute
 
@@ -98,7 +99,7 @@ def _number(name: str, text: str) -> float:
 class Settings:
     """How each cell is simulated and classified (see atlas.settle)."""
 
-    tol: float = 1e-10              # the FMU's solver tolerance
+    tol: float = DEFAULT_TOL        # the FMU's solver tolerance (its table default)
     period_tol: float = 1e-6        # steady.period.detect_period's tolerance
     early: bool = True              # end the transient when the states repeat
     settle_tol: float = 1e-10       # estimated distance to the cycle that ends the transient

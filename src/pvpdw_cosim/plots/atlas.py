@@ -23,7 +23,7 @@ from pvpdw_cosim.records import read_csv
 
 # class code -> (label, colour); codes: the period for 1..16 powers of two, 3 another period,
 # 0 aperiodic, -1 fall, -2 not computed, -3 no gait (at rest or dying out)
-CLASSES = [(-3, "no gait (at rest)", "#bdbdbd"), (-2, "not computed", "#ffffff"), (-1, "fall", "#3b3b3b"),
+CLASSES = [(-3, "no gait (at rest, dying out)", "#bdbdbd"), (-2, "not computed", "#ffffff"), (-1, "fall", "#3b3b3b"),
            (0, "aperiodic", "#d62728"),
            (1, "period 1", "#c6dbef"), (2, "period 2", "#6baed6"), (3, "other period", "#ff9f1c"),
            (4, "period 4", "#2171b5"), (8, "period 8", "#08306b"), (16, "period 16", "#7b3294")]

@@ -13,12 +13,12 @@ from dataclasses import dataclass, field
 from pvpdw_cosim.cycle import cycle_values, not_a_gait
 from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.params import default_state, robot
-from pvpdw_cosim.simulate import Simulator
+from pvpdw_cosim.simulate import DEFAULT_TOL, Simulator
 from pvpdw_cosim.steady.period import PERIOD_TOL, detect_period
 
 DEFAULT_TRANSIENT = 300
 DEFAULT_RECORD = 32
-SIM_TOL = 1e-10
+SIM_TOL = DEFAULT_TOL   # the FMU's default solver tolerance
 
 
 def step_record(s: Mapping) -> dict:
