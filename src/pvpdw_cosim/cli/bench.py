@@ -27,7 +27,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     rows, acc, info = bench.run(sizes, args.only, args.skip, quick=args.quick, fmu=args.fmu)
     print(report.text(rows, acc, info, markdown=args.markdown, quick=args.quick))
     if args.json:
-        Path(args.json).write_text(json.dumps(report.to_json(rows, acc, info), indent=1) + "\n")
+        from pvpdw_cosim.records import replacing
+        with replacing(args.json) as tmp:
+            tmp.write_text(json.dumps(report.to_json(rows, acc, info), indent=1) + "\n")
     if acc.get("steps_compared") and not acc.get("passed"):
         return 1
     return 0

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pvpdw_cosim.records import replacing
+
 from .continuation import Analysis
 
 POINT_COLUMNS = ("branch", "period", "param", "step", "alpha", "T", "dX", "dE", "SR",
@@ -35,16 +37,18 @@ def write(analysis: Analysis, out_dir: Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = {"points": out / "points.csv", "bifurcations": out / "bifurcations.csv",
              "json": out / "continuation.json"}
-    with open(paths["points"], "w", newline="") as f:
+    data = analysis.to_dict()
+    with replacing(paths["points"]) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, POINT_COLUMNS)
         w.writeheader()
         w.writerows(point_rows(analysis))
-    with open(paths["bifurcations"], "w", newline="") as f:
+    with replacing(paths["bifurcations"]) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, ("type", "param", "period", "branch", "detail", "alpha", "multipliers"))
         w.writeheader()
-        for rec in analysis.to_dict()["bifurcations"]:
+        for rec in data["bifurcations"]:
             w.writerow({**{k: rec[k] for k in ("type", "param", "period", "branch", "detail")},
                         "alpha": " ".join(f"{a:.10g}" for a in rec["alpha"]),
                         "multipliers": " ".join(f"{m[0]:.6g}{m[1]:+.6g}j" for m in rec["multipliers"])})
-    paths["json"].write_text(json.dumps(analysis.to_dict(), indent=1))
+    with replacing(paths["json"]) as tmp:
+        tmp.write_text(json.dumps(data, indent=1))
     return paths
