@@ -439,21 +439,13 @@ static void set_defaults(Model *m) {
     memset(&m->ig, 0, sizeof m->ig);
 }
 
-static int state_plausible(const void *state) {
-    const int modes[] = {ST_INSTANTIATED, ST_INIT, ST_EVENT, ST_CONT, ST_STEP_DONE, ST_STEP_FAILED, ST_TERMINATED};
-    int mode, ok = 0;
-    fmi2Type type;
-    memcpy(&mode, (const char *)state + offsetof(Model, mode), sizeof mode);
-    memcpy(&type, (const char *)state + offsetof(Model, type), sizeof type);
-    for (size_t i = 0; i < sizeof modes / sizeof *modes; i++) ok |= mode == modes[i];
-    return ok && (type == fmi2ModelExchange || type == fmi2CoSimulation);
-}
-
 #define INSTANCE Model
 #define CHECK_MODE(m, fn, allowed) check_state((m), (fn), (allowed))
 #define DO_STEP_STATUS(m) ((m)->mode == ST_STEP_FAILED ? fmi2Discard : fmi2OK)
 #define LAST_SUCCESSFUL_TIME(m) ((m)->last_successful_time)
 #define TERMINATED(m) ((m)->terminate_requested)
+#define TYPE_OFFERED(t) ((t) == fmi2ModelExchange || (t) == fmi2CoSimulation)
+#define TYPES_OFFERED "model exchange and co-simulation"
 #include "fmi2_shared.inc"
 
 /* The state after a heel strike is where a step starts: at initialization, step 0 starts. */
@@ -468,56 +460,6 @@ static void begin_first_step(Model *m) {
 }
 
 /* ------------------------------------------------------------------ FMI: common */
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    Model *m;
-    (void)resources; (void)visible;
-    if (!functions) return NULL; /* no logger to tell */
-    if (!functions->allocateMemory || !functions->freeMemory) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
-                              "fmi2Instantiate: the allocateMemory and freeMemory callbacks are required");
-        return NULL;
-    }
-    if (!guid || strcmp(guid, MODEL_GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
-                              "fmi2Instantiate: GUID %s does not match this binary's %s", guid ? guid : "(null)", MODEL_GUID);
-        return NULL;
-    }
-    if (type != fmi2ModelExchange && type != fmi2CoSimulation) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
-                              "fmi2Instantiate: unknown fmuType %d", (int)type);
-        return NULL;
-    }
-    m = (Model *)functions->allocateMemory(1, sizeof(Model));
-    if (!m) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError",
-                              "fmi2Instantiate: out of memory");
-        return NULL;
-    }
-    memset(m, 0, sizeof *m);
-    m->cb = *functions;
-    snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : "pvpdw_biped");
-    m->type = type;
-    m->logging_on = loggingOn ? 1 : 0;
-    set_defaults(m);
-    m->mode = ST_INSTANTIATED;
-    return m;
-}
-
-void fmi2FreeInstance(fmi2Component c) {
-    Model *m = (Model *)c;
-    if (!m) return;
-    m->cb.freeMemory(m);
-}
-
 /* The tolerance rule. The co-simulation solver's tolerance is the parameter tol. A tol set by
  * fmi2SetReal wins over the tolerance an importer passes to fmi2SetupExperiment, whichever
  * call comes first; without one the importer's tolerance is used, clamped to tol's valid
@@ -663,14 +605,6 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
         if (!vr_ok(m, "fmi2GetBoolean", vr[i], VT_BOOLEAN)) return fmi2Error;
         value[i] = m->bv[BV(vr[i])];
     }
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {
-    Model *m = (Model *)c;
-    (void)vr; (void)value;
-    if (!check_state(m, "fmi2GetString", ST_ANY)) return fmi2Error;
-    if (n > 0) return FAIL(m, "fmi2GetString: the model has no String variables (value reference %u)", vr ? (unsigned)vr[0] : 0u);
     return fmi2OK;
 }
 

@@ -151,75 +151,16 @@ static void set_defaults(Ctrl *m) {
     m->outputs_dirty = 1;
 }
 
-static int state_plausible(const void *state) {
-    const int modes[] = {ST_INSTANTIATED, ST_INIT, ST_STEP_DONE, ST_TERMINATED};
-    int mode, ok = 0;
-    fmi2Type type;
-    memcpy(&mode, (const char *)state + offsetof(Ctrl, mode), sizeof mode);
-    memcpy(&type, (const char *)state + offsetof(Ctrl, type), sizeof type);
-    for (size_t i = 0; i < sizeof modes / sizeof *modes; i++) ok |= mode == modes[i];
-    return ok && type == fmi2CoSimulation;
-}
-
 #define INSTANCE Ctrl
 #define CHECK_MODE(m, fn, allowed) check_mode((m), (fn), (allowed))
 #define DO_STEP_STATUS(m) fmi2OK
 #define LAST_SUCCESSFUL_TIME(m) ((m)->time)
 #define TERMINATED(m) 0
+#define TYPE_OFFERED(t) ((t) == fmi2CoSimulation)
+#define TYPES_OFFERED "co-simulation only"
 #include "fmi2_shared.inc"
 
 /* ------------------------------------------------------------------ FMI: common */
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    Ctrl *m;
-    const char *who = name ? name : "?";
-    (void)resources; (void)visible;
-    if (!functions) return NULL;
-    if (!functions->allocateMemory || !functions->freeMemory) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, who, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: the allocateMemory and freeMemory callbacks are required");
-        return NULL;
-    }
-    if (!guid || strcmp(guid, MODEL_GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, who, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: GUID %s does not match this binary's %s", guid ? guid : "(null)", MODEL_GUID);
-        return NULL;
-    }
-    if (type != fmi2CoSimulation) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, who, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: fmuType %d refused: %s offers co-simulation only", (int)type,
-                              MODEL_IDENTIFIER_STR);
-        return NULL;
-    }
-    m = (Ctrl *)functions->allocateMemory(1, sizeof(Ctrl));
-    if (!m) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, who, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: out of memory");
-        return NULL;
-    }
-    memset(m, 0, sizeof *m);
-    m->cb = *functions;
-    snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : MODEL_IDENTIFIER_STR);
-    m->type = type;
-    m->logging_on = loggingOn ? 1 : 0;
-    set_defaults(m);
-    m->mode = ST_INSTANTIATED;
-    return m;
-}
-
-void fmi2FreeInstance(fmi2Component c) {
-    Ctrl *m = (Ctrl *)c;
-    if (m) m->cb.freeMemory(m);
-}
-
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol, fmi2Real t0,
                                fmi2Boolean stopDefined, fmi2Real tStop) {
     Ctrl *m = (Ctrl *)c;
@@ -281,14 +222,6 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     for (size_t i = 0; i < n; i++)
         if (!vr_ok(m, "fmi2GetBoolean", vr[i], VR_BOOLEAN_BASE, N_BOOLEAN)) return fmi2Error;
     for (size_t i = 0; i < n; i++) value[i] = m->bv[BV(vr[i])];
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {
-    Ctrl *m = (Ctrl *)c;
-    (void)value;
-    if (!check_mode(m, "fmi2GetString", ST_ANY)) return fmi2Error;
-    if (n > 0) return FAIL(m, "fmi2GetString: the model has no String variables (value reference %u)", vr ? (unsigned)vr[0] : 0u);
     return fmi2OK;
 }
 

@@ -12,13 +12,72 @@
  *   INSTANCE                      its instance type (a struct with `cb`, the callbacks)
  *   STATE_BYTES, SERIAL_MAGIC     the size of the state and the magic number
  *   CHECK_MODE(m, fn, allowed)    1 if the call is allowed now, else 0 (and a logged error)
- *   FAIL(m, ...)                  logs an error and is fmi2Error; ST_ANY
- *   state_plausible(const void *) whether bytes can be one of its states (mode, type)
+ *   FAIL(m, ...)                  logs an error and is fmi2Error
+ *   ST_ANY                        every mode (each one bit) an instance can be in
+ *   TYPE_OFFERED(t), TYPES_OFFERED   whether it offers fmi2Type t; those types in words
  *   DO_STEP_STATUS(m), LAST_SUCCESSFUL_TIME(m), TERMINATED(m)   the status values
- *   set_defaults(m), logmsg, the instance fields mode, type, logging_on, cb; REAL_* (model_vars.h)
+ *   set_defaults(m), logmsg, the instance fields mode, type, logging_on, cb, instance_name;
+ *   REAL_* and MODEL_* (model_vars.h)
  */
 
+/* ------------------------------------------------------------------ instance */
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+/* An instance cannot be made: tell the importer's logger (there is no instance to log through). */
+static fmi2Component refuse_instance(const fmi2CallbackFunctions *f, fmi2String name, const char *fmt, ...) {
+    char buf[512];
+    va_list ap;
+    if (!f->logger) return NULL;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    f->logger(f->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError", "fmi2Instantiate: %s", buf);
+    return NULL;
+}
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
+                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                              fmi2Boolean loggingOn) {
+    INSTANCE *m;
+    (void)resources; (void)visible;
+    if (!functions) return NULL; /* no logger to tell */
+    if (!functions->allocateMemory || !functions->freeMemory)
+        return refuse_instance(functions, name, "the allocateMemory and freeMemory callbacks are required");
+    if (!guid || strcmp(guid, MODEL_GUID) != 0)
+        return refuse_instance(functions, name, "GUID %s does not match this binary's %s",
+                               guid ? guid : "(null)", MODEL_GUID);
+    if (!TYPE_OFFERED(type))
+        return refuse_instance(functions, name, "fmuType %d refused: %s offers %s", (int)type,
+                               MODEL_IDENTIFIER_STR, TYPES_OFFERED);
+    m = (INSTANCE *)functions->allocateMemory(1, sizeof(INSTANCE));
+    if (!m) return refuse_instance(functions, name, "out of memory");
+    memset(m, 0, sizeof *m);
+    m->cb = *functions;
+    snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : MODEL_IDENTIFIER_STR);
+    m->type = type;
+    m->logging_on = loggingOn ? 1 : 0;
+    set_defaults(m);
+    m->mode = ST_INSTANTIATED;
+    return m;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (m) m->cb.freeMemory(m);
+}
+
+/* ------------------------------------------------------------------ FMU state */
 typedef struct { unsigned magic, bytes; char guid[48]; unsigned long long checksum; } SerialHeader;
+
+/* Whether bytes can be a state of this layer: its mode is one of the modes, its type offered. */
+static int state_plausible(const void *state) {
+    int mode;
+    fmi2Type type;
+    memcpy(&mode, (const char *)state + offsetof(INSTANCE, mode), sizeof mode);
+    memcpy(&type, (const char *)state + offsetof(INSTANCE, type), sizeof type);
+    return mode > 0 && (mode & (mode - 1)) == 0 && (mode & ST_ANY) == mode && TYPE_OFFERED(type);
+}
 
 static unsigned long long fnv1a(const unsigned char *p, size_t n) {
     unsigned long long h = 1469598103934665603ULL;
@@ -197,6 +256,14 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t n,
         if (!ok) return FAIL(m, "fmi2SetDebugLogging: unknown log category %s", cats && cats[i] ? cats[i] : "(null)");
     }
     m->logging_on = loggingOn ? 1 : 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String value[]) {
+    INSTANCE *m = (INSTANCE *)c;
+    (void)value;
+    if (!CHECK_MODE(m, "fmi2GetString", ST_ANY)) return fmi2Error;
+    if (n > 0) return FAIL(m, "fmi2GetString: the model has no String variables (value reference %u)", vr ? (unsigned)vr[0] : 0u);
     return fmi2OK;
 }
 
