@@ -58,8 +58,15 @@ def main(argv: list[str] | None = None) -> int:
             print("\n".join(lines[1:]), file=sys.stderr)
         return USER_ERROR
     except KeyboardInterrupt:
-        print("pvpdw: interrupted", file=sys.stderr)
-        return INTERRUPTED
+        return exit_status(interrupted=True)
+
+
+def exit_status(interrupted: bool) -> int:
+    """0, or after Ctrl-C the line `pvpdw: interrupted` and 130 (what was done is kept)."""
+    if not interrupted:
+        return 0
+    print("pvpdw: interrupted", file=sys.stderr)
+    return INTERRUPTED
 
 
 def _quiet_stdout() -> None:

@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-from pvpdw_cosim.cli import INTERRUPTED
+from pvpdw_cosim.cli import exit_status
 from pvpdw_cosim.cli.args import parameters, period, positive, positive_int
 from pvpdw_cosim.cli.periodic import _add_common, _scheme
 from pvpdw_cosim.errors import InputError
@@ -65,10 +64,9 @@ def run_curve(args: argparse.Namespace) -> int:
         paths = write_curve(curve, args.out)
         paths["figure"] = curve_figure(result, Path(args.out) / "curve.png")
         result["files"] = {k: str(v) for k, v in paths.items()}
-    status = INTERRUPTED if curve.interrupted else 0   # the points so far are written above
     if args.json:
         print(json.dumps(result, indent=1))
-        return _report_interrupt(status)
+        return exit_status(curve.interrupted)   # the points so far are written above
     n1, n2 = names
     what = {"pd": "period-doubling", "fold": "fold", "validity": "validity"}[args.kind]
     margin = f" ({curve.margin[0]} = 0 at step {curve.margin[1]})" if curve.margin else ""
@@ -90,13 +88,7 @@ def run_curve(args: argparse.Namespace) -> int:
         print(f"  {ev['type']:>13}  {n1} = {ev[n1]:.10f}, {n2} = {ev[n2]:.10f}  {ev['detail']}")
     if args.out is not None:
         print("wrote " + ", ".join(result["files"].values()))
-    return _report_interrupt(status)
-
-
-def _report_interrupt(status: int) -> int:
-    if status == INTERRUPTED:
-        print("pvpdw: interrupted", file=sys.stderr)
-    return status
+    return exit_status(curve.interrupted)
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:

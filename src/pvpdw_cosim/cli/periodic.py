@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-from pvpdw_cosim.cli import INTERRUPTED
+from pvpdw_cosim.cli import exit_status
 from pvpdw_cosim.cli.args import add_param, number, parameters, period, positive, positive_int
 from pvpdw_cosim.errors import InputError
 
@@ -118,7 +117,7 @@ def run_continue(args: argparse.Namespace) -> int:
     result["files"] = {k: str(v) for k, v in paths.items()}
     if args.json:
         print(json.dumps(result, indent=1))
-        return INTERRUPTED if analysis.interrupted else 0
+        return exit_status(analysis.interrupted)
     print(f"continuation in {name} from {start:g} to {stop:g} in {seconds:.1f} s"
           + (" (interrupted: the branches so far)" if analysis.interrupted else ""))
     for b in analysis.branches:
@@ -128,10 +127,7 @@ def run_continue(args: argparse.Namespace) -> int:
         print(f"{f.type:>7} period {f.period} at {name} = {f.param:.8f}"
               + (f" ({f.detail})" if f.detail else ""))
     print("wrote " + ", ".join(str(p) for p in paths.values()))
-    if analysis.interrupted:
-        print("pvpdw: interrupted", file=sys.stderr)
-        return INTERRUPTED
-    return 0
+    return exit_status(analysis.interrupted)
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:

@@ -463,6 +463,7 @@ def _first_z(system: CurveSystem, bif: Bifurcation) -> np.ndarray:
     return np.concatenate(parts + [[g.p[system.i1], g.p[system.i2]]])
 
 
+@stop_on_interrupt()   # Ctrl-C keeps the points so far (Curve.interrupted)
 def trace_curve(kind: str, names: Sequence[str], start: Mapping[str, float], *, period: int = 1,
                 fixed: Mapping[str, float] | None = None,
                 ranges: Mapping[str, tuple[float, float]] | None = None, margin: str | None = None,
@@ -476,18 +477,6 @@ def trace_curve(kind: str, names: Sequence[str], start: Mapping[str, float], *, 
     and runs in both `directions` (+1: names[1] increasing at the start) until the `ranges`
     (default: the variable table's) end or the curve stops. `fixed` sets other parameters.
     """
-    with stop_on_interrupt():   # Ctrl-C keeps the points so far (Curve.interrupted)
-        return _trace_curve(kind, names, start, period=period, fixed=fixed, ranges=ranges,
-                            margin=margin, scheme=scheme, codegen=codegen, settings=settings,
-                            directions=directions, progress=progress)
-
-
-def _trace_curve(kind: str, names: Sequence[str], start: Mapping[str, float], *, period: int = 1,
-                 fixed: Mapping[str, float] | None = None,
-                ranges: Mapping[str, tuple[float, float]] | None = None, margin: str | None = None,
-                scheme: Scheme = DEFAULT_SCHEME, codegen: bool = False,
-                settings: CurveSettings | None = None, directions: Sequence[float] = (1.0, -1.0),
-                progress: bool = False) -> Curve:
     t0 = time.perf_counter()
     settings = settings or CurveSettings()
     if kind not in KINDS:
