@@ -3,9 +3,8 @@
 The unknowns are z = (W, lam): the k-period BVP's W (collocation.py) and the parameter. A
 step predicts along the unit tangent t and corrects with Newton on
     G(W, lam) = 0,   <t, z - z_pred> = 0,
-one CasADi rootfinder built once per (parameter, k). The inner product weighs only the
-post-impact states, step durations and lam, so the step length means the same for any mesh.
-The tangent comes from the bordered Jacobian [G_z; t_prev], which stays regular at folds.
+one CasADi rootfinder built once per (parameter, k) (arclength.py: the weighted inner
+product, the corrector and the bordered tangent).
 
 Along the branch the test functions of stability.test_functions and the physical margins of
 gait.MARGINS are watched; a sign change between two points is located to `tol` in lam by an
@@ -22,14 +21,13 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.progress import Progress
 
 from . import stability
+from .arclength import ArclengthSystem, arclength_weights
 from .collocation import Scheme, periodic_residual, step_model
 from .gait import PeriodicGait, doubling_direction, minimal_period, solve_from_simulation, solve_gait
 
@@ -97,59 +95,25 @@ class Branch:
     parent: int | None = None
 
 
-class BranchSystem:
-    """The k-period BVP with parameter `name` free: residual, corrector and tangents."""
+class BranchSystem(ArclengthSystem):
+    """The k-period BVP with parameter `name` free: z = (W, lam), its corrector and tangents."""
 
     def __init__(self, name: str, k: int, scheme: Scheme = Scheme(), codegen: bool = False,
                  tol: float = 1e-10):
         self.name, self.k, self.index = name, k, parameters.index(name)
         self.step = step_model(scheme, codegen)
-        lay = self.step.layout
-        self.n = k * lay.size
+        self.n = k * self.step.layout.size
         npar = self.step.function.size1_in(1)
         z, pb = ca.MX.sym("z", self.n + 1), ca.MX.sym("pb", npar)
         p = ca.vertcat(pb[:self.index], z[self.n], pb[self.index + 1:])
         G = periodic_residual(self.step, k, z[:self.n], p)
-        self.jacobian = ca.Function("pvpdw_branch_jac", [z, pb], [ca.jacobian(G, z)])
-        w = np.zeros(self.n + 1)
-        for j in range(k):
-            o = j * lay.size
-            w[o + lay.y0.start:o + lay.y0.stop] = 1.0
-            w[o + lay.T] = 1.0
-        w[-1] = 1.0
-        self.weights = w
-        # the arclength row touches only the weighted entries, so the Jacobian stays sparse
-        self.sub = np.flatnonzero(w)
-        zp, tw = ca.MX.sym("zp", self.n + 1), ca.MX.sym("tw", len(self.sub))
-        F = ca.Function("pvpdw_branch", [z, ca.vertcat(pb, zp, tw)],
-                        [ca.vertcat(G, ca.dot(tw, (z - zp)[self.sub.tolist()]))])
-        self.corrector = ca.rootfinder("pvpdw_branch_newton", "newton", F,
-                                       {"abstol": tol, "abstolStep": 1e-14, "max_iter": 12,
-                                        "error_on_fail": False})
-
-    def norm(self, v: np.ndarray) -> float:
-        return float(np.sqrt(np.sum(self.weights * v * v)))
+        super().__init__("pvpdw_branch", z, pb, G,
+                         arclength_weights(self.step.layout, k, self.n + 1, 1), tol)
 
     def p_of(self, pb: np.ndarray, lam: float) -> np.ndarray:
         p = np.array(pb, float)
         p[self.index] = lam
         return p
-
-    def correct(self, z_pred: np.ndarray, t: np.ndarray, pb: np.ndarray) -> tuple[np.ndarray | None, int]:
-        """Newton from z_pred on the plane through it normal to t; (None, iters) on failure."""
-        z = np.asarray(self.corrector(z_pred, np.concatenate([pb, z_pred, (self.weights * t)[self.sub]]))).ravel()
-        st = self.corrector.stats()
-        ok = bool(st.get("success")) and np.all(np.isfinite(z))
-        return (z if ok else None), int(st.get("iter_count", 0))
-
-    def tangent(self, z: np.ndarray, pb: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
-        """Unit tangent at z, oriented along t_prev: solves [G_z; w t_prev] t = [0; 1]."""
-        Gz = stability.to_scipy(self.jacobian(z, pb))
-        A = sp.vstack([Gz, sp.csr_matrix(self.weights * t_prev)]).tocsc()
-        rhs = np.zeros(self.n + 1)
-        rhs[-1] = 1.0
-        t = spla.splu(A).solve(rhs)
-        return t / self.norm(t)
 
     def point(self, z: np.ndarray, pb: np.ndarray, t_prev: np.ndarray,
               info: dict | None = None) -> BranchPoint:
@@ -209,11 +173,11 @@ def locate(system, pb: np.ndarray, a, b, fn: Callable, tol: float, discrete: boo
 
     Points between a and b are corrected from a along a's tangent at arclength s, as b was;
     Illinois iteration on s (bisection for on/off tests, which then return the last point
-    on a's side). Any system with `weights`, `correct` and `point` will do: a branch here,
-    a two-parameter curve in periodic.curves.
+    on a's side). Any ArclengthSystem with `point` will do: a branch here, a two-parameter
+    curve in periodic.curves.
     """
     lo = (0.0, fn(a), a)
-    hi = (float(np.sum(system.weights * a.tangent * (b.z - a.z))), fn(b), b)
+    hi = (system.inner(a.tangent, b.z - a.z), fn(b), b)
     side, best = 0, b
     for _ in range(80):
         if distance(hi[2], lo[2]) < tol:
@@ -266,7 +230,7 @@ def trace(system: BranchSystem, pb: np.ndarray, first: BranchPoint, bounds: tupl
         nxt = None
         if z is not None:   # beyond the bounds (maybe outside the table's range): located back
             nxt = system.point(z, pb, cur.tangent, {"iterations": iters})
-            if float(np.sum(system.weights * nxt.tangent * cur.tangent)) < settings.min_cos:
+            if system.inner(nxt.tangent, cur.tangent) < settings.min_cos:
                 nxt = None
         if nxt is None:
             ds /= 2
@@ -320,7 +284,7 @@ def _special_points(a: BranchPoint, b: BranchPoint, system: BranchSystem, pb: np
             found.append(Bifurcation("PD", pt, m, index, f"merges into the {m}-period branch"))
         else:
             found.append(Bifurcation(key, pt, system.k, index))
-    found.sort(key=lambda f: float(np.sum(system.weights * a.tangent * (f.point.z - a.z))))
+    found.sort(key=lambda f: system.inner(a.tangent, f.point.z - a.z))
     for i, f in enumerate(found):
         if f.type == "invalid":
             return found[:i + 1], f"invalid: {f.detail}"

@@ -13,15 +13,13 @@ from functools import cache
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.cycle import MIN_ALPHA
 from pvpdw_cosim.errors import InputError
 
 from . import model_functions as mf
-from . import stability
+from .arclength import ArclengthSystem, arclength_weights
 from .collocation import NX, NY, Scheme, StepLayout, periodic_residual, step_function, step_model
 from .gait import MARGINS, PeriodicGait
 
@@ -87,7 +85,7 @@ def margin_function(scheme: Scheme = DEFAULT_SCHEME) -> ca.Function:
 
 
 # ---------------------------------------------------------------------------- system
-class CurveSystem:
+class CurveSystem(ArclengthSystem):
     """The k-period BVP with its defining condition and two parameters free.
 
     Z = (W, dW, lam1, lam2) for pd and fold, (W, lam1, lam2) for validity; `margin` is
@@ -130,22 +128,7 @@ class CurveSystem:
             name, j = margin
             m = margin_function(scheme)(W[j * ns:(j + 1) * ns], p)[MARGINS.index(name)]
             H = ca.vertcat(periodic_residual(self.step, k, W, p), m)
-        self.residual = ca.Function("pvpdw_curve", [Z, pb], [H])
-        self.jacobian = ca.Function("pvpdw_curve_jac", [Z, pb], [ca.jacobian(H, Z)])
-        w = np.zeros(self.size)
-        for j in range(k):
-            w[j * ns + lay.y0.start:j * ns + lay.y0.stop] = 1.0
-            w[j * ns + lay.T] = 1.0
-        w[-2:] = 1.0
-        self.weights = w
-        self.sub = np.flatnonzero(w)
-        zp, tw = ca.MX.sym("zp", self.size), ca.MX.sym("tw", len(self.sub))
-        F = ca.Function("pvpdw_curve_row", [Z, ca.vertcat(pb, zp, tw)],
-                        [ca.vertcat(H, ca.dot(tw, (Z - zp)[self.sub.tolist()]))])
-        self.corrector = ca.rootfinder("pvpdw_curve_newton", "newton", F,
-                                       {"abstol": tol, "abstolStep": 1e-14, "max_iter": 12,
-                                        "error_on_fail": False})
-        self.iterations = 0   # Newton iterations of all corrections (for the benchmark)
+        super().__init__("pvpdw_curve", Z, pb, H, arclength_weights(lay, k, self.size, 2), tol)
 
     # --------------------------------------------------------------- pieces of Z
     def lams(self, z: np.ndarray) -> tuple[float, float]:
@@ -160,29 +143,7 @@ class CurveSystem:
         """v = dy0_0, the augmented unknown (None for validity)."""
         return np.array(z[self.n:self.n + NY]) if self.nv else None
 
-    def norm(self, v: np.ndarray) -> float:
-        return float(np.sqrt(np.sum(self.weights * v * v)))
-
-    # --------------------------------------------------------------- solves
-    def correct(self, z_pred: np.ndarray, t: np.ndarray, pb: np.ndarray) -> tuple[np.ndarray | None, int]:
-        """Newton from z_pred on the plane through it normal to t; (None, iters) on failure."""
-        z = np.asarray(self.corrector(z_pred, np.concatenate(
-            [pb, z_pred, (self.weights * t)[self.sub]]))).ravel()
-        st = self.corrector.stats()
-        iters = int(st.get("iter_count", 0))
-        self.iterations += iters
-        ok = bool(st.get("success")) and np.all(np.isfinite(z))
-        return (z if ok else None), iters
-
-    def tangent(self, z: np.ndarray, pb: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
-        """Unit tangent at z oriented along t_prev: [H_Z; w t_prev] t = [0; 1]."""
-        Hz = stability.to_scipy(self.jacobian(z, pb))
-        A = sp.vstack([Hz, sp.csr_matrix(self.weights * t_prev)]).tocsc()
-        rhs = np.zeros(self.size)
-        rhs[-1] = 1.0
-        t = spla.splu(A).solve(rhs)
-        return t / self.norm(t)
-
+    # --------------------------------------------------------------- points
     def point(self, z: np.ndarray, pb: np.ndarray, t_prev: np.ndarray, iterations: int = 0) -> CurvePoint:
         gait = PeriodicGait(self.k, self.p_of(pb, z), z[:self.n], self.step,
                             {"solver": "newton", "iterations": iterations, "success": True})

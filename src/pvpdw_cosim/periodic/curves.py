@@ -186,7 +186,7 @@ _EVENT = {   # (kind, test) -> (type, what it means)
 
 
 def _arclength(system: CurveSystem, a: CurvePoint, z: np.ndarray) -> float:
-    return float(np.sum(system.weights * a.tangent * (z - a.z)))
+    return system.inner(a.tangent, z - a.z)
 
 
 def _invalid_detail(pt: CurvePoint, margin: str) -> str:
@@ -355,7 +355,7 @@ def _in_model_range(system: CurveSystem, pb: np.ndarray, z: np.ndarray) -> bool:
 
 def _cos(system: CurveSystem, a: CurvePoint, b: CurvePoint) -> float:
     """Cosine between the unit tangents at a and b (weighted inner product)."""
-    return float(np.sum(system.weights * a.tangent * b.tangent))
+    return system.inner(a.tangent, b.tangent)
 
 
 def _moved(a: CurvePoint, b: CurvePoint) -> float:
