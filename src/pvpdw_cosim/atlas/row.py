@@ -60,12 +60,9 @@ def _result(p: Mapping[str, float], steps: list[dict], period: int | None, sprea
                            "steps_simulated": n, "transient": n if fell else transient,
                            "rhs_evaluations": rhs, "elapsed": elapsed,
                            "fall_reason": (reason if fell else no_gait or "")[:REASON_CHARS]}
-    if no_gait:   # at rest or dying out: no cycle values, the state goes on to the next cell
-        out |= {k: np.nan for k in ("speed", "SR", "step_period", "dX", "cycle_time")}
-        out["state"] = np.array(state, dtype=float)
-    elif fell:
-        out |= {k: np.nan for k in ("speed", "SR", "step_period", "dX", "cycle_time")}
-        out["state"] = np.full(4, np.nan)
+    if fell or no_gait:   # no cycle values; at rest or dying out, the state goes on
+        out |= dict.fromkeys(("speed", "SR", "step_period", "dX", "cycle_time"), np.nan)
+        out["state"] = np.full(4, np.nan) if fell else np.array(state, dtype=float)
     else:
         cyc = steps[-period:] if period else steps
         c = cycle_values(cyc, p)
