@@ -38,6 +38,7 @@ STEP_FIELDS = {
     "liftoff_speed": "liftoff_speed_last", "E_loss": "E_loss_last",
 }
 PLUS = ("theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
+RECORD_VARIABLES = (*STEP_FIELDS.values(), *PLUS)   # the FMU outputs a record is read from
 INPUTS = tuple(load().names("input"))
 TORQUES = ("u1_ext", "u2_ext")   # u_ext; other inputs (dphi) are given by name
 # The gait-following communication step: the first is FIRST_COMM_STEP, then COMM_STEP_FRACTION
@@ -67,6 +68,15 @@ class Run:
 
     def column(self, key: str) -> np.ndarray:
         return np.array([s[key] for s in self.steps])
+
+
+def step_record(values: Sequence[float]) -> dict:
+    """A heel strike's record from the values of RECORD_VARIABLES: the keys of STEP_FIELDS
+    and state_plus (the post-impact state)."""
+    n = len(STEP_FIELDS)
+    rec = dict(zip(STEP_FIELDS, values[:n]))
+    rec["state_plus"] = tuple(values[n:])
+    return rec
 
 
 class Simulator:
@@ -99,7 +109,7 @@ class Simulator:
         dll, self._c = self.fmu.dll, self.fmu.component
         self._doStep, self._getInteger, self._getReal = dll.fmi2DoStep, dll.fmi2GetInteger, dll.fmi2GetReal
         self._getState = dll.fmi2GetFMUstate
-        step_vrs = [self.vr[f] for f in STEP_FIELDS.values()] + [self.vr[p] for p in PLUS]
+        step_vrs = [self.vr[n] for n in RECORD_VARIABLES]
         self._step_vrs = (fmi2ValueReference * len(step_vrs))(*step_vrs)
         self._step_buf = (fmi2Real * len(step_vrs))()
         self._count_vr = (fmi2ValueReference * 1)(self.vr["step_count"])
@@ -190,10 +200,7 @@ class Simulator:
 
     def _record(self) -> dict:
         self._getReal(self._c, self._step_vrs, len(self._step_buf), self._step_buf)
-        values = self._step_buf[:]
-        rec = dict(zip(STEP_FIELDS, values[:len(STEP_FIELDS)]))
-        rec["state_plus"] = tuple(values[len(STEP_FIELDS):])
-        return rec
+        return step_record(self._step_buf[:])
 
     # ------------------------------------------------------------------ runs
     def run(self, n_steps: int | None = None, t_end: float | None = None,

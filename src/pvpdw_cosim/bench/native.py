@@ -23,7 +23,13 @@ from pvpdw_cosim.export.ctree import BENCH, cmake_build, export_c
 from pvpdw_cosim.fmu.build import build_key
 from pvpdw_cosim.params import STATES, default_state
 from pvpdw_cosim.records import replacing
-from pvpdw_cosim.simulate import COMM_STEP_FRACTION, FIRST_COMM_STEP, MIN_COMM_STEP, PLUS, STEP_FIELDS
+from pvpdw_cosim.simulate import (
+    COMM_STEP_FRACTION,
+    FIRST_COMM_STEP,
+    MIN_COMM_STEP,
+    RECORD_VARIABLES,
+    STEP_FIELDS,
+)
 
 
 def driver() -> Path:
@@ -49,7 +55,7 @@ def driver() -> Path:
 
 def record_layout(sim) -> tuple[list[int], int, int]:
     """Value references of the per-step record (as Simulator._record), index of T and alpha."""
-    vrs = [sim.vr[f] for f in STEP_FIELDS.values()] + [sim.vr[p] for p in PLUS]
+    vrs = [sim.vr[n] for n in RECORD_VARIABLES]
     keys = list(STEP_FIELDS)
     return vrs, keys.index("T"), keys.index("alpha")
 

@@ -28,7 +28,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2Discard, fmi2True, fmi2Warning
 from pvpdw_cosim.errors import FMUError, InputError
 from pvpdw_cosim.fmi_logging import make_callbacks, release
 from pvpdw_cosim.params import STATES
-from pvpdw_cosim.simulate import PLUS, STEP_FIELDS
+from pvpdw_cosim.simulate import RECORD_VARIABLES, step_record
 from pvpdw_cosim.systems.ssp import System
 
 ORDERINGS = ("jacobi", "gauss-seidel")
@@ -36,6 +36,20 @@ PLANT_MODEL = "pvpdw_biped"
 PLANT_INPUTS = ("dphi", "u1_ext", "u2_ext")
 SECTION = ("theta1", "dtheta1", "dtheta2")
 Schedule = Callable[[float], Mapping[tuple[str, str], float]]
+
+
+def perturbed(state: Sequence[float], eps: float) -> list[float]:
+    """`state` moved by eps in theta1, dtheta1 and dtheta2, with theta2 = -theta1 kept."""
+    th1 = state[0] + eps
+    return [th1, -th1, state[2] + eps, state[3] + eps]
+
+
+def _the_plant(where: str, models: Mapping[str, str]) -> str:
+    """The one component (name -> model name) that is the biped, else InputError."""
+    plants = [n for n, m in models.items() if m == PLANT_MODEL]
+    if len(plants) != 1:
+        raise InputError(f"{where}: needs exactly one {PLANT_MODEL} component, found {len(plants)}")
+    return plants[0]
 
 
 @dataclass
@@ -134,11 +148,8 @@ class Master:
         try:
             for c in system.components:
                 self.units[c.name] = _Unit(c.name, c.fmu, self.messages)
-            plants = [n for n, u in self.units.items() if u.md.modelName == PLANT_MODEL]
-            if len(plants) != 1:
-                raise InputError(f"system {system.name}: needs exactly one {PLANT_MODEL} component, "
-                                 f"found {len(plants)}")
-            self.plant = plants[0]
+            self.plant = _the_plant(f"system {system.name}",
+                                    {n: u.md.modelName for n, u in self.units.items()})
             names = [c.name for c in system.components]
             self.order = list(order) if order else [self.plant] + [n for n in names if n != self.plant]
             if sorted(self.order) != sorted(names):
@@ -159,7 +170,7 @@ class Master:
         p = self.units[self.plant]
         self._count_vr = (c_uint * 1)(p.vr("step_count"))
         self._count = (c_int * 1)()
-        rec = [p.vr(f) for f in STEP_FIELDS.values()] + [p.vr(s) for s in PLUS]
+        rec = [p.vr(n) for n in RECORD_VARIABLES]
         self._rec_vr = (c_uint * len(rec))(*rec)
         self._rec = (c_double * len(rec))()
         inputs = [n for n in PLANT_INPUTS if n in p.var]
@@ -203,10 +214,7 @@ class Master:
         plant = values[self.plant]
         state = [float(plant.get(n, self.units[self.plant].var[n].start)) for n in STATES]
         if perturb:
-            state[0] += perturb
-            state[1] = -state[0]
-            state[2] += perturb
-            state[3] += perturb
+            state = perturbed(state, perturb)
             plant.update(zip(STATES, state, strict=False))
         return values, tuple(state)
 
@@ -274,9 +282,7 @@ class Master:
             new = self._count[0]
             if new > count:
                 p.get["Real"](p.c, self._rec_vr, len(self._rec), self._rec)
-                values_now = self._rec[:]
-                rec = dict(zip(STEP_FIELDS, values_now[:len(STEP_FIELDS)], strict=False))
-                rec["state_plus"] = tuple(values_now[len(STEP_FIELDS):])
+                rec = step_record(self._rec[:])
                 rec["step"] = new
                 rec.update(inputs_now)
                 if new > count + 1:
@@ -324,20 +330,15 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
     if not (math.isfinite(h) and step_ns > 0):
         raise InputError(f"the communication step must be at least 1 ns, got {h!r}")
     with SspFile(path) as f:
-        plants = [c for c in f.system.components
-                  if fmpy.read_model_description(str(c.fmu)).modelName == PLANT_MODEL]
-        if len(plants) != 1:
-            raise InputError(f"{path}: needs exactly one {PLANT_MODEL} component")
-        plant = plants[0]
-        md = fmpy.read_model_description(str(plant.fmu))
+        mds = {c.name: fmpy.read_model_description(str(c.fmu)) for c in f.system.components}
+        name = _the_plant(str(path), {n: md.modelName for n, md in mds.items()})
+        plant = next(c for c in f.system.components if c.name == name)
+        md = mds[name]
         vr = {v.name: v.valueReference for v in md.modelVariables}
         start = {v.name: v.start for v in md.modelVariables}
         state = [float(plant.parameters.get(n, start[n])) for n in STATES]
         if perturb:
-            state[0] += perturb
-            state[1] = -state[0]
-            state[2] += perturb
-            state[3] += perturb
+            state = perturbed(state, perturb)
         ex = CosimExecution.from_ssp_file(str(f.path.resolve()), step_size=step_ns)
         index = ex.slave_index_from_instance_name(plant.name)
         for n, x in zip(STATES, state, strict=False):
@@ -346,7 +347,6 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
         observer = CosimObserver.create_last_value()
         ex.add_observer(observer=observer)
         run = CosimRun("libcosim", step_ns * 1e-9, start_state=tuple(state))
-        names = list(STEP_FIELDS.values()) + list(PLUS)
         inputs = [n for n in PLANT_INPUTS if n in vr]
         n_max = math.inf if steps is None else steps
         t_stop = math.inf if stop is None else stop
@@ -362,9 +362,7 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
                 now_inputs = dict(zip(inputs, now, strict=False))
                 new = observer.last_integer_values(index, [vr["step_count"]])[0]
                 if new > count:
-                    values = observer.last_real_values(index, [vr[n] for n in names])
-                    rec = dict(zip(STEP_FIELDS, values[:len(STEP_FIELDS)], strict=False))
-                    rec["state_plus"] = tuple(values[len(STEP_FIELDS):])
+                    rec = step_record(observer.last_real_values(index, [vr[n] for n in RECORD_VARIABLES]))
                     rec["step"] = new
                     rec.update(prev_inputs or now_inputs)
                     run.steps.append(rec)
