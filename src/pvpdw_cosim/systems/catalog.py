@@ -25,10 +25,9 @@ PLANT = "biped"
 STEP_SIGNALS = ("step_count", "theta1_plus", "dtheta1_plus", "dtheta2_plus")
 
 
-def _biped_values(overrides: Mapping[str, object], state) -> dict:
-    values = {k: v for k, v in parameters.check(overrides).items()}
-    values.update({n: float(x) for n, x in zip(STATES, state, strict=False)})
-    return values
+def _biped_values(checked: Mapping[str, object], state) -> dict:
+    """The biped's bound values: the (checked) parameters given and the start state."""
+    return {**checked, **{n: float(x) for n, x in zip(STATES, state, strict=False)}}
 
 
 def make_system(name: str, overrides: Mapping[str, object] | None = None,
@@ -38,9 +37,8 @@ def make_system(name: str, overrides: Mapping[str, object] | None = None,
     if name not in SYSTEMS:
         raise InputError(f"unknown system {name!r}; systems are: {', '.join(SYSTEMS)}")
     over = dict(parameters.check(overrides))
-    for key in ("pvpdw_on",):
-        if key in over:
-            raise InputError(f"{key} is set by the system {name!r}, not by --param")
+    if "pvpdw_on" in over:
+        raise InputError(f"pvpdw_on is set by the system {name!r}, not by --param")
     gait = solve_periodic_gait(1, over)
     info = {"params": over, "state_plus": gait.state_plus.tolist(), "cycle_SR": gait.cycle_SR,
             "multipliers": [[float(m.real), float(m.imag)] for m in gait.multipliers]}

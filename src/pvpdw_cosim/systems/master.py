@@ -332,7 +332,7 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
     with SspFile(path) as f:
         mds = {c.name: fmpy.read_model_description(str(c.fmu)) for c in f.system.components}
         name = _the_plant(str(path), {n: md.modelName for n, md in mds.items()})
-        plant = next(c for c in f.system.components if c.name == name)
+        plant = f.system.component(name)
         md = mds[name]
         vr = {v.name: v.valueReference for v in md.modelVariables}
         start = {v.name: v.start for v in md.modelVariables}
