@@ -70,13 +70,18 @@ class Run:
         return np.array([s[key] for s in self.steps])
 
 
-def step_record(values: Sequence[float]) -> dict:
+def make_record(values: Sequence[float]) -> dict:
     """A heel strike's record from the values of RECORD_VARIABLES: the keys of STEP_FIELDS
     and state_plus (the post-impact state)."""
     n = len(STEP_FIELDS)
     rec = dict(zip(STEP_FIELDS, values[:n]))
     rec["state_plus"] = tuple(values[n:])
     return rec
+
+
+def json_record(rec: Mapping) -> dict:
+    """A record as plain JSON-able values (state_plus as a list)."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in rec.items()}
 
 
 class Simulator:
@@ -200,7 +205,7 @@ class Simulator:
 
     def _record(self) -> dict:
         self._getReal(self._c, self._step_vrs, len(self._step_buf), self._step_buf)
-        return step_record(self._step_buf[:])
+        return make_record(self._step_buf[:])
 
     # ------------------------------------------------------------------ runs
     def run(self, n_steps: int | None = None, t_end: float | None = None,

@@ -13,17 +13,12 @@ from dataclasses import dataclass, field
 from pvpdw_cosim.cycle import cycle_values, not_a_gait
 from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.params import default_state, robot
-from pvpdw_cosim.simulate import DEFAULT_TOL, Simulator
+from pvpdw_cosim.simulate import DEFAULT_TOL, Simulator, json_record
 from pvpdw_cosim.steady.period import PERIOD_TOL, detect_period
 
 DEFAULT_TRANSIENT = 300
 DEFAULT_RECORD = 32
 SIM_TOL = DEFAULT_TOL   # the FMU's default solver tolerance
-
-
-def step_record(s: Mapping) -> dict:
-    """A per-step record as plain JSON-able values."""
-    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in s.items()}
 
 
 @dataclass
@@ -61,8 +56,8 @@ class Gait:
                 "fell": self.fell, "reason": self.reason, "no_gait": self.no_gait,
                 "n_steps": self.n_steps,
                 **self.cycle,
-                "steps": [step_record(s) for s in self.cycle_steps],
-                "recorded": [step_record(s) for s in self.steps],
+                "steps": [json_record(s) for s in self.cycle_steps],
+                "recorded": [json_record(s) for s in self.steps],
                 "state": list(self.state), "approach": self.approach, "notes": self.notes}
 
 

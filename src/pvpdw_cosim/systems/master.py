@@ -28,7 +28,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2Discard, fmi2True, fmi2Warning
 from pvpdw_cosim.errors import FMUError, InputError
 from pvpdw_cosim.fmi_logging import make_callbacks, release
 from pvpdw_cosim.params import STATES
-from pvpdw_cosim.simulate import RECORD_VARIABLES, step_record
+from pvpdw_cosim.simulate import RECORD_VARIABLES, json_record, make_record
 from pvpdw_cosim.systems.ssp import System
 
 ORDERINGS = ("jacobi", "gauss-seidel")
@@ -71,8 +71,7 @@ class CosimRun:
         return {"ordering": self.ordering, "step_size": self.step_size, "fell": self.fell,
                 "reason": self.reason, "end_time": self.end_time,
                 "start_state": list(self.start_state),
-                "steps": [{k: (list(v) if isinstance(v, tuple) else v) for k, v in s.items()}
-                          for s in self.steps]}
+                "steps": [json_record(s) for s in self.steps]}
 
 
 class _Unit:
@@ -282,7 +281,7 @@ class Master:
             new = self._count[0]
             if new > count:
                 p.get["Real"](p.c, self._rec_vr, len(self._rec), self._rec)
-                rec = step_record(self._rec[:])
+                rec = make_record(self._rec[:])
                 rec["step"] = new
                 rec.update(inputs_now)
                 if new > count + 1:
@@ -362,7 +361,7 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
                 now_inputs = dict(zip(inputs, now, strict=False))
                 new = observer.last_integer_values(index, [vr["step_count"]])[0]
                 if new > count:
-                    rec = step_record(observer.last_real_values(index, [vr[n] for n in RECORD_VARIABLES]))
+                    rec = make_record(observer.last_real_values(index, [vr[n] for n in RECORD_VARIABLES]))
                     rec["step"] = new
                     rec.update(prev_inputs or now_inputs)
                     run.steps.append(rec)
