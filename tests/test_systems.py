@@ -221,6 +221,11 @@ def test_stabilized_system_holds_the_table_I_gait_in_libcosim(stabilized, ssp_fi
     _check_hold(study.hold(system=system, info=info, libcosim_path=ssp_files["stabilized"]))
 
 
+def test_the_l_T_figure_marks_the_doubling_continuation_finds():
+    """The dashed line of systems_lT.png is computed, and it is the README's doubling."""
+    assert study.open_loop_doubling() == pytest.approx(0.18611988, abs=5e-9)
+
+
 def test_cosim_json_has_the_gait_keys(ssp_files):
     r = subprocess.run([sys.executable, "-m", "pvpdw_cosim.cli", "cosim", str(ssp_files["stabilized"]),
                         "--step", "0.02", "--steps", "3", "--perturb", "1e-3", "--json",

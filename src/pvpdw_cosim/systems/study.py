@@ -263,6 +263,14 @@ def impulse_rejection(overrides: Mapping[str, object] | None = None, duration: f
     return result
 
 
+def open_loop_doubling(R: float = 0.3, lo: float = 0.15, hi: float = 0.25) -> float | None:
+    """l_T of the open loop's first period doubling at R in [lo, hi], by continuation (the
+    dashed line of the l_T figure); None if there is none."""
+    from pvpdw_cosim.periodic.continuation import analyse
+    an = analyse("l_T", lo, hi, {"R": R}, max_period=1)
+    return next((b.param for b in an.bifurcations if b.type == "PD" and b.period == 1), None)
+
+
 def refine_edge(lo: float, hi: float, R: float = 0.3, iters: int = 6, **kw) -> tuple[float, float]:
     """Bisect between a held l_T (lo) and one not held (hi)."""
     for _ in range(iters):
@@ -312,9 +320,10 @@ def run_all(out_dir: str | Path, quick: bool = False) -> dict:
         if above:
             res["lT_upper_edge"] = refine_edge(top, min(above), iters=3 if quick else 6)
     res["impulse"] = impulse_rejection(iters=6 if quick else 12)
+    res["open_loop_doubling_lT"] = open_loop_doubling()
     with replacing(out_dir / "systems_study.json") as tmp:
         tmp.write_text(json.dumps(res, indent=1, default=float))
     res["figures"] = [str(communication_step_figure(comm, out_dir / "systems_commstep.png")),
                       str(hold_figure(holds["jacobi"], out_dir / "systems_hold.png")),
-                      str(lT_figure(rows, out_dir / "systems_lT.png", doubling=0.18611988))]
+                      str(lT_figure(rows, out_dir / "systems_lT.png", doubling=res["open_loop_doubling_lT"]))]
     return res
