@@ -45,7 +45,7 @@ from pvpdw_cosim.progress import Progress
 from pvpdw_cosim.records import fmu_info
 
 from .grid import Grid
-from .row import FALL, compute_row, compute_seed
+from .row import FALL, carry, compute_row, compute_seed
 from .store import Store, exists, lock, make_meta
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
@@ -103,16 +103,15 @@ class Plan:
 
 
 def plan(grid: Grid, store: Store, origin: Sequence[float]) -> Plan:
-    """The rows not done yet and the carries of the rows done (from their stored first cells:
-    the end state, or after a fall the state the cell started from)."""
+    """The rows not done yet and the carries of the rows done (row.carry of their stored
+    first cells)."""
     done = store.done()
     first = store.first_cells() if done.any() else None
     todo, carries = [], {}
     for row in grid.rows():
         if done[row]:
             assert first is not None
-            src = first["start"][row] if first["period"][row] == FALL else first["state"][row]
-            carries[row] = tuple(float(v) for v in src)
+            carries[row] = carry({k: first[k][row] for k in ("period", "state")}, first["start"][row])
         else:
             todo.append(row)
     return Plan(todo, carries, tuple(float(v) for v in origin))
