@@ -1,6 +1,6 @@
 """The co-simulation solver's cost at equal accuracy, before and after, in one run.
 
-    python benchmarks/solver_accuracy.py                  # a few minutes
+    python benchmarks/solver_accuracy.py --before 4ae9b2d   # about 15 s (the former solver)
     python benchmarks/solver_accuracy.py --before main --repeats 5 --no-callgrind
 
 Variants (all through `pvpdw_cosim.simulate.Simulator`, from the table's start state):
