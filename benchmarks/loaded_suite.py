@@ -3,7 +3,7 @@
     python benchmarks/loaded_suite.py [PYTEST_ARGS ...]   # default: the whole suite
 
 It starts two `python3 -c 'while 1: pass'`, runs `python3 -m ruff check . && python3 -m
-pytest -q -rs [PYTEST_ARGS]` from the repository's root, stops the two whatever happens
+pytest -q -rs -n auto [PYTEST_ARGS]` from the repository's root, stops the two whatever happens
 (failure, Ctrl-C), and prints the suite's last line, its status, the wall time and the load
 average before and after. Its exit status is the suite's. A test that depends on the
 machine's speed fails here; docs/robustness.md says what it checks.
@@ -20,7 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BURNERS = 2
-COMMAND = "python3 -m ruff check . && python3 -m pytest -q -rs"
+COMMAND = "python3 -m ruff check . && python3 -m pytest -q -rs -n auto"
 
 
 def _load() -> str:
