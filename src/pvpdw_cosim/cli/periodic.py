@@ -135,6 +135,10 @@ def run_continue(args: argparse.Namespace) -> int:
     for f in analysis.bifurcations:
         print(f"{f.type:>7} period {f.period} at {name} = {f.param:.8f}"
               + (f" ({f.detail})" if f.detail else ""))
+    ratios = result["cascade"]["ratios"]
+    if ratios:
+        print("Feigenbaum ratios of the doubling cascade: " + ", ".join(f"{d:.4f}" for d in ratios)
+              + f" (accumulation near {name} = {result['cascade']['accumulation']:.8f}; delta = 4.6692)")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     return exit_status(analysis.interrupted)
 

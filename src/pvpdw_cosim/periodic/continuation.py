@@ -29,6 +29,7 @@ from pvpdw_cosim.progress import Progress
 
 from . import stability
 from .arclength import ArclengthSystem, arclength_weights
+from .cascade import cascade
 from .collocation import Scheme, periodic_residual, step_model
 from .gait import PeriodicGait, doubling_direction, minimal_period, solve_from_simulation, solve_gait
 
@@ -392,7 +393,8 @@ class Analysis:
                               "end": b.end, "n_points": len(b.points)} for b in self.branches],
                 "points": [dict(pt.record(self.name), branch=b.index)
                            for b in self.branches for pt in b.points],
-                "bifurcations": [f.record(self.name) for f in self.bifurcations]}
+                "bifurcations": [f.record(self.name) for f in self.bifurcations],
+                "cascade": cascade(self.bifurcations)}
 
 
 def first_point(system: BranchSystem, gait: PeriodicGait, direction: float) -> BranchPoint:
