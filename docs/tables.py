@@ -3,7 +3,8 @@
 A page marks a generated span as `<!-- generated:KEY -->TEXT<!-- /generated -->`; TEXT is
 RENDER[KEY](results), where results are the JSON files of docs/figures/ that
 docs/make-figures.sh wrote: gait.json (`pvpdw gait --json`), periodic.json (`pvpdw periodic
---json`), continuation.json (`pvpdw continue`) and sweeps.json (`pvpdw figures`).
+--json`), continuation.json (`pvpdw continue`), sweeps.json (`pvpdw figures`), cascade.json
+(`pvpdw continue --max-period 32`) and lyapunov.json (`pvpdw lyapunov --grid`).
 
     python docs/tables.py          # rewrite the spans of README.md and docs/*.md
 
@@ -27,7 +28,7 @@ SPAN = re.compile(r"(<!-- generated:([\w-]+) -->)(.*?)(<!-- /generated -->)", re
 
 def load(folder: Path = RESULTS) -> dict:
     return {name: json.loads((folder / f"{name}.json").read_text())
-            for name in ("gait", "periodic", "continuation", "sweeps")}
+            for name in ("gait", "periodic", "continuation", "sweeps", "cascade", "lyapunov")}
 
 
 def _pair(values, fmt: str) -> str:
@@ -131,8 +132,39 @@ def reproduce_table(res: dict) -> str:
                       *(f"| {a} | {b} | {c} |" for a, b, c in rows)])
 
 
+def feigenbaum(res: dict) -> str:
+    from pvpdw_cosim.periodic.cascade import cascade
+    c = cascade(res["cascade"]["bifurcations"])
+    rows = [f"| {d['period']} \u2192 {d['to_period']} | {d['param']:.8f} | "
+            + (f"{c['ratios'][i - 1]:.4f}" if 0 < i <= len(c["ratios"]) else "") + " |"
+            for i, d in enumerate(c["doublings"])]
+    return "\n".join(["| doubling | l_T (m) | delta_n |", "|---|---|---|", *rows,
+                      f"| accumulation (estimate) | {c['accumulation']:.8f} | |"])
+
+
+def chaos(res: dict) -> str:
+    ly, acc = res["lyapunov"], _accumulation(res)
+    pts = ly["points"]
+    after = [p for p in pts if p["value"] > acc]
+    below = [p for p in pts if p["value"] < acc]
+    top = max(after, key=lambda p: p["exponent"])
+    positive = [p for p in after if p["exponent"] > 0]
+    end = (f"the walk falls at l_T = {ly['fell_at']['value']:.4f} m" if ly["fell_at"]
+           else f"the walk lasts to the sweep's end, l_T = {pts[-1]['value']:.4f} m")
+    return (f"below the accumulation point every exponent is negative or zero within the estimate's "
+            f"noise (the largest {max(p['exponent'] for p in below):+.4f} per step, at a doubling); past it "
+            f"{len(positive)} of {len(after)} values have a positive exponent, up to "
+            f"{top['exponent']:+.4f} per step at l_T = {top['value']:.4f} m; {end}")
+
+
+def _accumulation(res: dict) -> float:
+    from pvpdw_cosim.periodic.cascade import cascade
+    return cascade(res["cascade"]["bifurcations"])["accumulation"]
+
+
 RENDER: dict[str, Callable[[dict], str]] = {
-    "key-finding": key_finding, "doublings": doublings, "reproduce-table": reproduce_table}
+    "key-finding": key_finding, "doublings": doublings, "reproduce-table": reproduce_table,
+    "feigenbaum": feigenbaum, "chaos": chaos}
 
 
 def render(text: str, res: dict) -> str:

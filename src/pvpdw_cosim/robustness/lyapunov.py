@@ -150,3 +150,59 @@ def largest_exponent(params: Mapping[str, object] | None = None, *, state: Seque
     finally:
         if own:
             sim.close()
+
+
+def exponent_sweep(name: str, values: Sequence[float], params: Mapping[str, object] | None = None, *,
+                   state: Sequence[float] | None = None, steps: int = 200, discard: int = 100,
+                   align: int = 20, method: str = "fmu",
+                   progress: Callable[[int], None] | None = None) -> dict:
+    """The exponent along `values` of parameter `name`, each value starting where the last
+    one ended (as the paper's sweeps carry the state, so the walk stays on the attractor
+    through the doublings). The sweep ends at the first value where the walker falls, which
+    is named in the result; `progress(i)` after each value."""
+    from pvpdw_cosim.simulate import Simulator
+    params = parameters.check(params)
+    out: dict = {"param": name, "base": {k: v for k, v in params.items() if k != name}, "steps": steps,
+                 "discard": discard, "align": align, "method": method, "points": [], "fell_at": None}
+    x = state
+    with Simulator() as sim:
+        for i, value in enumerate(values):
+            try:
+                r = largest_exponent({**params, name: float(value)}, state=x, steps=steps, discard=discard,
+                                     align=align, method=method, sim=sim)
+            except GaitNotFound as e:
+                out["fell_at"] = {"value": float(value), "why": str(e)}
+                break
+            out["points"].append({"value": float(value), "exponent": r.exponent})
+            x = r.end_state
+            if progress:
+                progress(i + 1)
+    return out
+
+
+def sweep_study(out_dir, name: str, values: Sequence[float], params: Mapping[str, object] | None = None, *,
+                continuation=None, **kw) -> dict:
+    """`exponent_sweep` written to out_dir as lyapunov.json and lyapunov.png; the doublings
+    of a continuation's JSON file (`pvpdw continue`'s continuation.json), when given, are
+    marked in the figure and their Feigenbaum ratios stored beside the sweep."""
+    import json
+    from pathlib import Path
+
+    from pvpdw_cosim.errors import DataError
+    from pvpdw_cosim.periodic.cascade import cascade
+    from pvpdw_cosim.plots.lyapunov import exponent_plot
+    from pvpdw_cosim.records import replacing
+    chain = None
+    if continuation is not None:
+        try:
+            chain = cascade(json.loads(Path(continuation).read_text())["bifurcations"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise DataError(f"{continuation}: not a continuation.json of pvpdw continue ({e})") from None
+    result = exponent_sweep(name, values, params, **kw)
+    result["cascade"] = chain
+    out = Path(out_dir)
+    with replacing(out / "lyapunov.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=1))
+    exponent_plot(result, out / "lyapunov.png", chain["doublings"] if chain else None)
+    result["files"] = {"json": str(out / "lyapunov.json"), "figure": str(out / "lyapunov.png")}
+    return result
