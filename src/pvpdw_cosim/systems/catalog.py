@@ -16,6 +16,7 @@ from collections.abc import Mapping
 
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.fmu.build import ensure_fmu
 from pvpdw_cosim.model.variables import load
 from pvpdw_cosim.params import STATES
 from pvpdw_cosim.systems import controllers
@@ -33,13 +34,18 @@ def _biped_values(checked: Mapping[str, object], state) -> dict:
 
 
 def make_system(name: str, overrides: Mapping[str, object] | None = None,
-                dphi_max: float | None = None, step_size: float = 1e-3) -> tuple[System, dict]:
-    """The system `name` for the parameters `overrides`; (System, info about the gait)."""
+                dphi_max: float | None = None, step_size: float = 1e-3,
+                fmi_version: int = 2) -> tuple[System, dict]:
+    """The system `name` for the parameters `overrides`; (System, info about the gait).
+    `fmi_version` 3 makes the biped component the FMI 3.0 biped (early return at each heel
+    strike, for the package's master); the controllers are FMI 2.0."""
     from pvpdw_cosim.periodic import solve_periodic_gait
     from pvpdw_cosim.systems.master import MAX_COMM_STEP
     from pvpdw_cosim.systems.stepcontrol import check_dphi_max
     if not isinstance(name, str) or name not in SYSTEMS:
         raise InputError(f"unknown system {name!r}; systems are: {', '.join(SYSTEMS)}")
+    if fmi_version not in (2, 3) or isinstance(fmi_version, bool):
+        raise InputError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
     over = dict(parameters.check(overrides))
     if "pvpdw_on" in over:
         raise InputError(f"pvpdw_on is set by the system {name!r}, not by --param")
@@ -54,7 +60,7 @@ def make_system(name: str, overrides: Mapping[str, object] | None = None,
     gait = solve_periodic_gait(1, over)
     info = {"params": over, "state_plus": gait.state_plus.tolist(), "cycle_SR": gait.cycle_SR,
             "multipliers": [[float(m.real), float(m.imag)] for m in gait.multipliers]}
-    biped_fmu = controllers.fmu_path("biped")
+    biped_fmu = controllers.fmu_path("biped") if fmi_version == 2 else ensure_fmu(fmi_version=3)
     if name == "pvpdw":
         law_fmu = controllers.fmu_path("pvpdw_law")
         law_names = load(controllers.PVPDW_LAW.table_path).names("parameter")

@@ -30,12 +30,12 @@ from ctypes import c_double, c_int, c_uint
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fmpy.fmi2 import FMU2Slave, fmi2Discard, fmi2True, fmi2Warning
+from fmpy.fmi2 import fmi2Warning
 
 from pvpdw_cosim.errors import DataError, FMUError, InputError
-from pvpdw_cosim.fmi_logging import make_callbacks, release
 from pvpdw_cosim.params import STATES
 from pvpdw_cosim.simulate import MAX_SAMPLES, MAX_STEPS, MAX_TIME, RECORD_VARIABLES, json_record, make_record, read_fmu
+from pvpdw_cosim.systems.fmi_calls import KIND_OF_TYPE, Step, calls_for, offers_early_return
 from pvpdw_cosim.systems.ssp import System, extract_fmu, step_size, structure_problems
 
 ORDERINGS = ("jacobi", "gauss-seidel")
@@ -145,6 +145,8 @@ class CosimRun:
     start_state: tuple[float, ...] = ()
     interrupted: bool = False
     params: dict = field(default_factory=dict)   # the plant's bound values, its start state aside
+    early_return: bool = False   # the biped returned early at each heel strike
+    notice: str | None = None    # early return asked for but not offered
 
     def column(self, key: str) -> list:
         return [s[key] for s in self.steps]
@@ -153,7 +155,7 @@ class CosimRun:
         return {"ordering": self.ordering, "step_size": self.step_size, "fell": self.fell,
                 "reason": self.reason, "end_time": self.end_time,
                 "start_state": list(self.start_state), "interrupted": self.interrupted,
-                "params": self.params,
+                "params": self.params, "early_return": self.early_return, "notice": self.notice,
                 "steps": [json_record(s) for s in self.steps]}
 
 
@@ -173,22 +175,24 @@ def two_strikes(h: float, t: float, count: int, new: int) -> InputError:
 
 
 class _Unit:
-    """One component's FMU instance, with value references by name and direct C calls."""
+    """One component's FMU instance, with value references by name; its FMI calls are a
+    fmi_calls class of its FMI version (early return allowed if asked and offered)."""
 
-    def __init__(self, name: str, fmu_path, messages: list) -> None:
-        self.name, self.fmu, self._key, self.dir = name, None, None, None
+    def __init__(self, name: str, fmu_path, messages: list, early_return: bool = False) -> None:
+        self.name, self.calls, self.dir = name, None, None
         fmu_path = Path(fmu_path)
         self.md = read_fmu(fmu_path)
         if self.md.coSimulation is None:
             raise DataError(f"component {name}: {fmu_path.name} is not a co-simulation FMU")
         self.var = {v.name: v for v in self.md.modelVariables}
+        self.kind = {v.name: KIND_OF_TYPE.get(v.type, v.type) for v in self.md.modelVariables}
+        self.early_return = early_return and offers_early_return(self.md)
+        calls = calls_for(self.md)
         self.dir = extract_fmu(fmu_path)
         try:
-            self._callbacks, self._key = make_callbacks(lambda s, c, m: messages.append((name, s, m)))
             cwd = os.getcwd()
             try:   # fmpy changes into the binary's folder and does not come back when it fails
-                fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(self.dir),
-                                modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+                self.calls = calls(self.md, str(self.dir), name)
             except Exception as e:
                 why = str(e).splitlines()[0].replace(f"{self.dir}/", "")
                 raise DataError(f"component {name}: {fmu_path.name} has no loadable binary for this "
@@ -196,20 +200,17 @@ class _Unit:
             finally:
                 os.chdir(cwd)
             try:
-                fmu.instantiate(callbacks=self._callbacks)
+                self.calls.instantiate(lambda s, c, m: messages.append((name, s, m)), self.early_return)
             except Exception:
-                fmu.freeLibrary()
                 why = "; ".join(m for n, s, m in messages if n == name) or "no message from the FMU"
-                raise FMUError(f"component {name}: fmi2Instantiate of {fmu_path.name} failed: {why}") from None
-            self.fmu = fmu
+                raise FMUError(f"component {name}: fmi{calls.version}Instantiate of {fmu_path.name} "
+                               f"failed: {why}") from None
         except BaseException:
             self.close()
             raise
-        dll = self.fmu.dll
-        self.c = self.fmu.component
-        self.do_step = dll.fmi2DoStep
-        self.get = {"Real": dll.fmi2GetReal, "Integer": dll.fmi2GetInteger, "Boolean": dll.fmi2GetBoolean}
-        self.set = {"Real": dll.fmi2SetReal, "Integer": dll.fmi2SetInteger, "Boolean": dll.fmi2SetBoolean}
+        self.c, self.get, self.set = self.calls.c, self.calls.get, self.calls.set
+        self.ctype = self.calls.CTYPES
+        self.do_step = self.calls.do_step
 
     def vr(self, name: str) -> int:
         try:
@@ -222,22 +223,19 @@ class _Unit:
         v = self.var.get(name)
         if v is None:
             raise InputError(f"{self.name} ({self.md.modelName}) has no variable {name!r}")
-        vtype = v.type
+        kind = self.kind[name]
         ok = {"Real": lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x),
               "Integer": lambda x: isinstance(x, int) and not isinstance(x, bool) and abs(x) < 2**31,
-              "Boolean": lambda x: isinstance(x, bool)}.get(vtype)
+              "Boolean": lambda x: isinstance(x, bool)}.get(kind)
         if ok is None or not ok(value):
-            raise InputError(f"{self.name}.{name} = {value!r}: not a value of its type ({vtype})")
-        buf = ((c_double if vtype == "Real" else c_int) * 1)(value)
-        return self.set[vtype](self.c, (c_uint * 1)(v.valueReference), 1, buf) <= fmi2Warning
+            raise InputError(f"{self.name}.{name} = {value!r}: not a value of its type ({v.type})")
+        buf = (self.ctype[kind] * 1)(value)
+        return self.set[kind](self.c, (c_uint * 1)(v.valueReference), 1, buf) <= fmi2Warning
 
     def close(self) -> None:
-        if self.fmu is not None:
-            self.fmu.freeInstance()
-            self.fmu = None
-        if self._key is not None:
-            release(self._key)
-            self._key = None
+        if self.calls is not None:
+            self.calls.free()
+            self.calls = None
         if self.dir is not None:
             shutil.rmtree(self.dir, ignore_errors=True)
             self.dir = None
@@ -246,29 +244,37 @@ class _Unit:
 class _Link:
     """The connections from one component to another of one FMI type, as array calls."""
 
-    CTYPE = {"Real": c_double, "Integer": c_int, "Boolean": c_int}
-
-    def __init__(self, src: _Unit, dst: _Unit, vtype: str, pairs: list[tuple[str, str]]) -> None:
+    def __init__(self, src: _Unit, dst: _Unit, kind: str, pairs: list[tuple[str, str]]) -> None:
         self.src, self.dst, self.n = src, dst, len(pairs)
         self.src_vr = (c_uint * self.n)(*[src.vr(a) for a, _ in pairs])
         self.dst_vr = (c_uint * self.n)(*[dst.vr(b) for _, b in pairs])
-        self.buf = (self.CTYPE[vtype] * self.n)()
-        self._get, self._set = src.get[vtype], dst.set[vtype]
+        self.buf = (src.ctype[kind] * self.n)()
+        # an FMI 2.0 Boolean is an int, an FMI 3.0 one a bool: converted between the two
+        same = src.ctype[kind] is dst.ctype[kind]
+        self.out = self.buf if same else (dst.ctype[kind] * self.n)()
+        self._get, self._set = src.get[kind], dst.set[kind]
         self.dst_names = [b for _, b in pairs]
 
     def read(self) -> int:
         return self._get(self.src.c, self.src_vr, self.n, self.buf)
 
     def write(self) -> int:
-        return self._set(self.dst.c, self.dst_vr, self.n, self.buf)
+        if self.out is not self.buf:
+            self.out[:] = self.buf[:]
+        return self._set(self.dst.c, self.dst_vr, self.n, self.out)
 
 
 class Master:
     """Runs a System (from an .ssp: pvpdw_cosim.systems.ssp.SspFile(path).system)."""
 
-    def __init__(self, system: System, ordering: str = "jacobi", order: Sequence[str] | None = None) -> None:
+    def __init__(self, system: System, ordering: str = "jacobi", order: Sequence[str] | None = None,
+                 early_return: bool | None = None) -> None:
+        """`early_return`: None uses it where the biped's FMU offers it (FMI 3.0), True asks
+        for it (a `notice` says when the FMU does not offer it), False runs without it."""
         if not isinstance(ordering, str) or ordering not in ORDERINGS:
             raise InputError(f"unknown ordering {ordering!r}; choose from {', '.join(ORDERINGS)}")
+        if early_return not in (None, True, False):
+            raise InputError(f"early_return must be None, True or False, not {early_return!r}")
         self.system, self.ordering = checked(system), ordering
         self.messages: list[tuple[str, int, str]] = []
         self.units: dict[str, _Unit] = {}
@@ -276,14 +282,22 @@ class Master:
         if order is not None and (isinstance(order, str) or not isinstance(order, Sequence)
                                   or sorted(map(str, order)) != sorted(names)):
             raise InputError(f"order {order!r} is not a permutation of the components {names}")
+        mds = {c.name: read_fmu(c.fmu) for c in system.components}
+        self.plant = _the_plant(system.label, {n: md.modelName for n, md in mds.items()})
+        plant_fmu = system.component(self.plant).fmu
+        self.early_return = early_return is not False and offers_early_return(mds[self.plant])
+        self.notice = None if self.early_return or early_return is not True else (
+            f"{self.plant}: {Path(plant_fmu).name} is an FMI {mds[self.plant].fmiVersion} FMU that does not "
+            "return early from a step: the run goes without early return, heel strikes seen at "
+            "communication points")
         try:
             for c in system.components:
-                self.units[c.name] = _Unit(c.name, c.fmu, self.messages)
-            self.plant = _the_plant(system.label, {n: u.md.modelName for n, u in self.units.items()})
+                self.units[c.name] = _Unit(c.name, c.fmu, self.messages,
+                                           early_return=self.early_return and c.name == self.plant)
             self.order = list(order) if order else [self.plant] + [n for n in names if n != self.plant]
             groups: dict[tuple[str, str, str], list[tuple[str, str]]] = {}
             for a, ca_, b, cb in system.connections:
-                groups.setdefault((a, b, self.units[a].var[ca_].type), []).append((ca_, cb))
+                groups.setdefault((a, b, self.units[a].kind[ca_]), []).append((ca_, cb))
             self.links = [_Link(self.units[a], self.units[b], t, pairs)
                           for (a, b, t), pairs in groups.items()]
             p = self.units[self.plant]
@@ -357,17 +371,16 @@ class Master:
         self.messages.clear()
         for name in self.order:
             u = self.units[name]
-            u.fmu.reset()
+            u.calls.reset()
             for var, value in values[name].items():
                 self._set(u, var, value, "the value")
-            u.fmu.setupExperiment(startTime=0.0)
         for name in self.order:
-            self.units[name].fmu.enterInitializationMode()
+            self.units[name].calls.enter_initialization(0.0)
         for _ in self.order:   # propagate start values through the connections, as libcosim does
             self._transfer(self.links)
         for name in self.order:
             try:
-                self.units[name].fmu.exitInitializationMode()
+                self.units[name].calls.exit_initialization()
             except Exception:
                 raise self._fail(f"{self.system.label}: {name} refused to initialize") from None
         self._transfer(self.links)
@@ -384,6 +397,13 @@ class Master:
         `schedule(t)` gives values for unconnected inputs ((component, variable) -> value)
         held over the communication step from t (a torque pulse, say); `on_step(record)` is
         called at each heel strike.
+
+        With early return (self.early_return) the biped steps first; when it returns at a
+        heel strike the others get its outputs, step to the strike time and their outputs
+        go to the biped (the controller's new dphi acts from the strike on); then the
+        communication step goes on from there to its end. The first communication step is
+        taken by the others first (Gauss-Seidel, the biped last), so what they make of the
+        start state acts from t = 0, as what they make of a heel strike acts from it.
         """
         size = check_run(h, steps, stop, perturb)
         if schedule is not None and not callable(schedule):
@@ -392,35 +412,55 @@ class Master:
             raise InputError("the master is closed")
         h = size.h
         run = CosimRun(self.ordering, h, start_state=self.initialize(size.perturb),
-                       params=self.plant_params())
+                       params=self.plant_params(), early_return=self.early_return, notice=self.notice)
         n_max = math.inf if steps is None else steps
         t_stop = math.inf if stop is None else stop
         t_limit = size.horizon
         k, t, count = 0, 0.0, 0
         p = self.units[self.plant]
+        others = [n for n in self.order if n != self.plant]
+        order = [self.plant] + others if self.early_return else self.order
         try:
             while count < n_max and t < t_stop - 1e-12 and t < t_limit - 1e-12:
-                if schedule is not None:
+                t_next = (k + 1) * h
+                if schedule is not None and t == k * h:
                     self._apply(schedule, t)
-                statuses = {}
-                for n in self.order:
-                    if self.ordering == "gauss-seidel":
+                steps_done: dict[str, Step] = {}
+                strike, t_end = False, t_next
+                first = self.early_return and k == 0 and t == 0.0
+                for n in others + [self.plant] if first else order:
+                    u = self.units[n]
+                    if self.ordering == "gauss-seidel" or strike or first:
                         self._transfer(self._links_into(n))
                     if n == self.plant:   # the plant's inputs over this step, for the record
                         p.get["Real"](p.c, self._in_vr, len(self._in_names), self._in)
                         inputs_now = dict(zip(self._in_names, self._in[:], strict=False))
-                    statuses[n] = self.units[n].do_step(self.units[n].c, t, h, fmi2True)
-                    if statuses[n] == fmi2Discard:
+                    steps_done[n] = st = u.do_step(t, t_end - t)
+                    if st.terminate or st.status > fmi2Warning:
                         break
-                k += 1
-                t = k * h
-                bad = [n for n, s in statuses.items()
-                       if s > fmi2Warning and (s != fmi2Discard or n != self.plant)]
+                    if n == self.plant and st.early:   # a heel strike: the others step to it
+                        if first:
+                            raise InputError(f"the biped's first heel strike, at t = {st.time:.6g} s, falls in "
+                                             f"the first communication step (H = {h:g} s), which the "
+                                             "other components take first; use a shorter H")
+                        strike, t_end = True, st.time
+                bad = [n for n, st in steps_done.items()
+                       if st.status > fmi2Warning or (st.terminate and n != self.plant)]
                 if bad:   # an error, or a component other than the biped that gave up
-                    raise self._fail(f"fmi2DoStep of {bad[0]} at t = {t - h:.9g} s failed")
+                    version = self.units[bad[0]].calls.version
+                    raise self._fail(f"fmi{version}DoStep of {bad[0]} at t = {t:.9g} s failed")
+                ended = steps_done[self.plant].terminate
+                if strike:   # the biped's new inputs from the strike on
+                    self._transfer(self._links_into(self.plant))
+                    t = t_end
+                    if t_next - t <= 1e-12 * max(1.0, t_next):
+                        k, t = k + 1, t_next
+                else:
+                    k += 1
+                    t = t_next
                 p.get["Integer"](p.c, self._count_vr, 1, self._count)
                 new = self._count[0]
-                if new > count + 1 and statuses.get(self.plant) != fmi2Discard:
+                if new > count + 1 and not ended:
                     raise two_strikes(h, t, count, new)
                 if new > count:
                     p.get["Real"](p.c, self._rec_vr, len(self._rec), self._rec)
@@ -431,14 +471,14 @@ class Master:
                     count = new
                     if on_step is not None:
                         on_step(rec)
-                if statuses.get(self.plant) == fmi2Discard:
+                if ended:
                     run.fell = True
                     run.reason = next((m for n, s, m in reversed(self.messages)
                                        if n == self.plant and s >= fmi2Warning),
                                       "the biped's step was discarded")
-                    t = p.fmu.getRealStatus(2)
+                    t = steps_done[self.plant].time
                     break
-                if self.ordering == "jacobi":
+                if self.ordering == "jacobi" and not strike:
                     self._transfer(self.links)
         except KeyboardInterrupt:
             run.interrupted = True

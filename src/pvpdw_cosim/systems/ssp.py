@@ -50,6 +50,13 @@ KIND_OF_CAUSALITY = {"input": "input", "output": "output", "parameter": "paramet
 MAX_MEMBERS = 10_000     # files in one archive (an .ssp, or one FMU in it)
 MAX_BYTES = 1 << 30      # bytes one archive unpacks to (1 GiB; this package's FMUs: < 1 MB)
 VALUE_TYPES = {"Real": float, "Integer": int, "Boolean": bool}
+# An FMI 3.0 variable's type as an SSP 1.0 connector type (the FMI 2.0 names are SSP's own)
+SSP_TYPES = {"Float64": "Real", "Int32": "Integer"}
+
+
+def ssp_type(fmi_type: str) -> str:
+    """The SSP connector type of an FMI 2.0 or 3.0 variable type."""
+    return SSP_TYPES.get(fmi_type, fmi_type)
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 
@@ -145,7 +152,8 @@ def fmu_connectors(fmu: Path) -> dict[str, tuple[str, str]]:
     """Every input and output of the FMU as connector name -> (kind, FMI type)."""
     import fmpy
     md = fmpy.read_model_description(str(fmu))
-    return {v.name: (v.causality, v.type) for v in md.modelVariables if v.causality in ("input", "output")}
+    return {v.name: (v.causality, ssp_type(v.type)) for v in md.modelVariables
+            if v.causality in ("input", "output")}
 
 
 def _parameter_set(parent: ET.Element | None, name: str, values: dict) -> ET.Element:
@@ -483,7 +491,7 @@ def structure_problems(system: System) -> list[str]:
             v = variables[c.name].get(name)
             if v is None:
                 out.append(f"{c.name}.{name}: connector of no variable of {c.fmu.name}")
-            elif KIND_OF_CAUSALITY.get(v.causality) != kind or v.type != vtype:
+            elif KIND_OF_CAUSALITY.get(v.causality) != kind or ssp_type(v.type) != vtype:
                 out.append(f"{c.name}.{name}: connector {kind} {vtype}, variable {v.causality} {v.type}")
         for name in c.parameters:
             v = variables[c.name].get(name)
@@ -491,7 +499,7 @@ def structure_problems(system: System) -> list[str]:
                 out.append(f"{c.name}: parameter value for {name}, which {c.fmu.name} does not have")
             elif not (v.causality in ("parameter", "input") or v.initial in ("exact", "approx")):
                 out.append(f"{c.name}.{name}: a value is bound to {_a(v.causality)} variable")
-            elif type(c.parameters[name]) is not VALUE_TYPES.get(v.type):
+            elif type(c.parameters[name]) is not VALUE_TYPES.get(ssp_type(v.type)):
                 out.append(f"{c.name}.{name}: {_a(type(c.parameters[name]).__name__)} value is bound "
                            f"to {_a(v.type)} variable")
     names = {c.name: c for c in system.components}
