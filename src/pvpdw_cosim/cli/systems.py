@@ -20,7 +20,7 @@ def cmd_system(args: argparse.Namespace) -> int:
     if target.exists() and not args.force:   # refused before the gait is solved
         raise InputError(f"{target} exists; give another --out folder, or --force to replace it")
     system, info = make_system(args.name, parameters(args.param), dphi_max=args.dphi_max,
-                               step_size=args.step)
+                               step_size=args.step, fmi_version=int(args.fmi_version))
     path = write_ssp(system, args.out, replace=args.force)
     if args.json:
         print(json.dumps({"ssp": str(path), **info}, indent=1))
@@ -52,18 +52,26 @@ def _rows(title: str):
 
 
 def cmd_cosim(args: argparse.Namespace) -> int:
+    import sys
+
     from pvpdw_cosim.cli import exit_status
+    from pvpdw_cosim.errors import InputError
     from pvpdw_cosim.params import robot
     from pvpdw_cosim.systems.libcosim_run import run_libcosim
     from pvpdw_cosim.systems.master import check_run, run_ssp
     check_run(args.step, args.steps, args.stop, args.perturb)   # before the archive is read
+    if args.ordering == "libcosim" and args.early_return:
+        raise InputError("libcosim (--ordering libcosim) runs without early return; the package's "
+                         "master (jacobi, gauss-seidel) uses it")
     on_step = None if args.json else _rows(f"{args.file}: {args.ordering}, communication step {args.step:g} s")
     if args.ordering == "libcosim":
         run = run_libcosim(args.file, args.step, steps=args.steps, stop=args.stop, perturb=args.perturb,
                            on_step=on_step)
     else:
         run = run_ssp(args.file, args.step, steps=args.steps, stop=args.stop, ordering=args.ordering,
-                      perturb=args.perturb, on_step=on_step)
+                      perturb=args.perturb, on_step=on_step, early_return=args.early_return)
+        if run.notice:
+            print(f"pvpdw: notice: {run.notice}", file=sys.stderr)
     status = 1 if (run.fell or run.reason) else 0
     if args.json:
         from pvpdw_cosim.cycle import cycle_values
@@ -89,6 +97,16 @@ def cmd_system_study(args: argparse.Namespace) -> int:
 
     from pvpdw_cosim.systems.study import run_all
     out = output_dir(args.out)
+    if args.part == "early-return":
+        from pvpdw_cosim.systems.early_return import RESULT, run_part
+        res = run_part(out, points=args.points, progress=not args.no_progress)
+        e = res["errors"]
+        print(f"early return: heel-strike times within {max(e['on']['t_impact']):.1e} s of the one-FMU "
+              f"closed loop at H = {min(res['h']):g} .. {max(res['h']):g} s; without it "
+              f"{min(e['off']['t_impact']):.1e} .. {max(e['off']['t_impact']):.1e} s")
+        print(res["figure"])
+        print(out / RESULT)
+        return 0
     res = run_all(out, points=args.points, progress=not args.no_progress,
                   report=lambda line: tqdm.write(line, file=sys.stdout))
     for f in res["figures"]:
@@ -118,6 +136,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="folder for NAME.ssp")
     p.add_argument("--force", action="store_true", help="replace DIR/NAME.ssp if it exists")
     p.add_argument("--json", action="store_true", help="print the gait and the gains as JSON")
+    p.add_argument("--fmi-version", choices=("2", "3"), default="2",
+                   help="the biped's FMU: 2 (default) or 3 (returns early at each heel strike, "
+                        "for `pvpdw cosim`); the controllers are FMI 2.0")
     p.set_defaults(func=cmd_system)
 
     p = sub.add_parser("cosim", help="run an .ssp system with the package's fmpy master (or libcosim)",
@@ -137,6 +158,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ordering", choices=ORDERINGS, default="jacobi",
                    help="jacobi (default, as libcosim), gauss-seidel (plant first), or libcosim "
                         "(run by libcosimpy)")
+    p.add_argument("--early-return", action=argparse.BooleanOptionalAction, default=None,
+                   help="exchange the controller's outputs at each heel strike where the biped's "
+                        "FMU returns early from a step (FMI 3.0; the default: used where offered); "
+                        "--early-return with an FMU that does not offer it runs without, with a notice")
     p.add_argument("--json", action="store_true", help="print the run as JSON")
     p.set_defaults(func=cmd_cosim)
 
@@ -152,5 +177,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="the size of every scan: N values of l_T (default 56, every 0.02 m), at "
                         "most N step sizes (of 10) and N bisection steps (of 6 and 12); small N: "
                         "a quick, coarse study")
+    p.add_argument("--part", choices=("all", "early-return"), default="all",
+                   help="all (default): the study above; early-return: the stabilized system "
+                        "with the FMI 3.0 biped, early return on and off, against the one-FMU "
+                        "closed loop (early_return.json, systems_early_return.png; --points N: "
+                        "the first N of H = 0.1, 0.03, 0.01, 0.003, 0.001 s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_system_study)

@@ -500,9 +500,10 @@ class Master:
 
 def run_ssp(path, h: float, steps: int | None = None, stop: float | None = None,
             ordering: str = "jacobi", perturb: float | None = None,
-            schedule: Schedule | None = None, on_step: OnStep | None = None) -> CosimRun:
-    """Read an .ssp and run it with the package's master (see Master.run)."""
+            schedule: Schedule | None = None, on_step: OnStep | None = None,
+            early_return: bool | None = None) -> CosimRun:
+    """Read an .ssp and run it with the package's master (see Master and Master.run)."""
     from pvpdw_cosim.systems.ssp import SspFile
     check_run(h, steps, stop, perturb)
-    with SspFile(path) as f, Master(f.system, ordering) as m:
+    with SspFile(path) as f, Master(f.system, ordering, early_return=early_return) as m:
         return m.run(h, steps=steps, stop=stop, perturb=perturb, schedule=schedule, on_step=on_step)
