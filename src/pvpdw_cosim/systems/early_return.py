@@ -31,6 +31,7 @@ from pvpdw_cosim.systems.ssp import System
 HS = (0.1, 0.03, 0.01, 3e-3, 1e-3)   # from the longest down, so a small study is a quick one
 N_STEPS, PERTURB = 20, 1e-3
 SECTION_PLUS = ("theta1_plus", "dtheta1_plus", "dtheta2_plus")
+TOLS = (1e-8, 1e-12)   # besides the FMU's default, 1e-10
 RESULT, FIGURE = "early_return.json", "systems_early_return.png"
 Tally = Callable[[int], None]
 
@@ -80,10 +81,11 @@ def _max_diff(run_steps: list[dict], ref: list[dict], key: str, n: int) -> float
 
 def early_return_study(hs: Sequence[float] = HS, n_steps: int = N_STEPS, perturb: float = PERTURB,
                        overrides: Mapping[str, object] | None = None, ordering: str = "jacobi",
-                       tally: Tally | None = None) -> dict:
-    """Errors of the two-FMU stabilized system against the one-FMU closed loop, per H,
-    with early return on and off."""
-    system, _ = make_system("stabilized", overrides, fmi_version=3)
+                       tally: Tally | None = None, system: System | None = None) -> dict:
+    """Errors of the two-FMU stabilized system (made for `overrides` unless given) against
+    the one-FMU closed loop, per H, with early return on and off."""
+    if system is None:
+        system, _ = make_system("stabilized", overrides, fmi_version=3)
     ref = closed_loop(system, n_steps, perturb, tally)
     errors = {mode: {"t_impact": [], "dphi": []} for mode in ("on", "off")}
     seconds = {mode: [] for mode in errors}
@@ -102,6 +104,30 @@ def early_return_study(hs: Sequence[float] = HS, n_steps: int = N_STEPS, perturb
             "reference": {"t_impact": [s["t_impact"] for s in ref], "dphi": [s["dphi"] for s in ref]}}
 
 
+def tolerance_effect(system: System, h: float = HS[0], tols: Sequence[float] = TOLS,
+                     n_steps: int = N_STEPS, perturb: float = PERTURB,
+                     tally: Tally | None = None) -> list[dict]:
+    """With early return, the error against the one-FMU closed loop at one H for other
+    solver tolerances of the biped (both FMUs): what is left of the error is the solver's."""
+    out = []
+    bound = system.component("biped").parameters
+    default = bound.get("tol")
+    for tol in tols:
+        bound["tol"] = float(tol)
+        ref = closed_loop(system, n_steps, perturb, tally)
+        with Master(system, early_return=True) as m:
+            run = m.run(h, steps=n_steps, perturb=perturb)
+        if tally is not None:
+            tally(len(run.steps))
+        out.append({"tol": float(tol), "h": h, **{q: _max_diff(run.steps, ref, q, n_steps)
+                                                  for q in ("t_impact", "dphi")}})
+    if default is None:
+        del bound["tol"]
+    else:
+        bound["tol"] = default
+    return out
+
+
 def run_part(out_dir: str | Path, points: int | None = None, progress: bool = True) -> dict:
     """The early-return part of the systems study: RESULT and FIGURE in out_dir, at the
     first `points` values of HS (all five by default)."""
@@ -116,7 +142,8 @@ def run_part(out_dir: str | Path, points: int | None = None, progress: bool = Tr
     hs = HS[:n]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    bar = Progress(["early return"], [N_STEPS * (1 + 2 * len(hs))], enabled=progress, unit="step")
+    bar = Progress(["early return"], [N_STEPS * (1 + 2 * len(hs) + 2 * len(TOLS))], enabled=progress,
+                   unit="step")
     done = [0]
 
     def tally(k: int) -> None:
@@ -124,7 +151,9 @@ def run_part(out_dir: str | Path, points: int | None = None, progress: bool = Tr
         bar.update(0, done[0], "running")
     start = time.perf_counter()
     try:
-        res = early_return_study(hs, tally=tally)
+        system, _ = make_system("stabilized", fmi_version=3)
+        res = early_return_study(hs, tally=tally, system=system)
+        res["tolerance"] = tolerance_effect(system, tally=tally)
         bar.finish(0, "done")
     finally:
         bar.close()
