@@ -42,17 +42,37 @@ def offers_early_return(md) -> bool:
     return md.fmiVersion.startswith("3") and bool(getattr(md.coSimulation, "mightReturnEarlyFromDoStep", False))
 
 
-class Fmi2Calls:
+class _Calls:
+    """What both versions share: the library loaded by fmpy's slave class, the life cycle."""
+
+    SLAVE: type = FMU2Slave
+    version = 0
+
+    def __init__(self, md, unzipped: str, name: str) -> None:
+        """Load the FMU's library (fmpy raises if there is none for this platform)."""
+        self.fmu = self.SLAVE(guid=md.guid, unzipDirectory=unzipped,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+
+    def reset(self) -> None:
+        self.fmu.reset()
+
+    def exit_initialization(self) -> None:
+        self.fmu.exitInitializationMode()
+
+    def free(self) -> None:
+        if self.fmu is not None and getattr(self.fmu, "component", None):
+            self.fmu.freeInstance()
+        elif self.fmu is not None:
+            self.fmu.freeLibrary()
+        self.fmu = None
+
+
+class Fmi2Calls(_Calls):
     """An FMI 2.0 co-simulation instance (fmpy's FMU2Slave, the log through fmi_logging)."""
 
     version = 2
     CTYPES = {"Real": c_double, "Integer": c_int, "Boolean": c_int}
-
-    def __init__(self, md, unzipped: str, name: str) -> None:
-        """Load the FMU's library (fmpy raises if there is none for this platform)."""
-        self._key = None
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    _key = None
 
     def instantiate(self, sink, early_return: bool = False) -> None:
         """fmi2Instantiate, log messages to sink(status, category, message); raises if refused."""
@@ -67,15 +87,9 @@ class Fmi2Calls:
         self.get = {"Real": dll.fmi2GetReal, "Integer": dll.fmi2GetInteger, "Boolean": dll.fmi2GetBoolean}
         self.set = {"Real": dll.fmi2SetReal, "Integer": dll.fmi2SetInteger, "Boolean": dll.fmi2SetBoolean}
 
-    def reset(self) -> None:
-        self.fmu.reset()
-
     def enter_initialization(self, t0: float) -> None:
         self.fmu.setupExperiment(startTime=t0)
         self.fmu.enterInitializationMode()
-
-    def exit_initialization(self) -> None:
-        self.fmu.exitInitializationMode()
 
     def do_step(self, t: float, h: float) -> Step:
         status = self._do_step(self.c, t, h, 1)
@@ -84,26 +98,18 @@ class Fmi2Calls:
         return Step(status, t + h)
 
     def free(self) -> None:
-        if self.fmu is not None and getattr(self.fmu, "component", None):
-            self.fmu.freeInstance()
-        elif self.fmu is not None:
-            self.fmu.freeLibrary()
-        self.fmu = None
+        super().free()
         if self._key is not None:
             release(self._key)
             self._key = None
 
 
-class Fmi3Calls:
+class Fmi3Calls(_Calls):
     """An FMI 3.0 co-simulation instance (fmpy's FMU3Slave for the life cycle)."""
 
+    SLAVE = FMU3Slave
     version = 3
     CTYPES = {"Real": c_double, "Integer": c_int32, "Boolean": c_bool}
-
-    def __init__(self, md, unzipped: str, name: str) -> None:
-        """Load the FMU's library (fmpy raises if there is none for this platform)."""
-        self.fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzipped,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
 
     def instantiate(self, sink, early_return: bool = False) -> None:
         """fmi3InstantiateCoSimulation, log messages to sink(status, category, message),
@@ -128,14 +134,8 @@ class Fmi3Calls:
         self.set = {k: counted(getattr(dll, f"fmi3Set{t}")) for k, t in
                     (("Real", "Float64"), ("Integer", "Int32"), ("Boolean", "Boolean"))}
 
-    def reset(self) -> None:
-        self.fmu.reset()
-
     def enter_initialization(self, t0: float) -> None:
         self.fmu.enterInitializationMode(startTime=t0)
-
-    def exit_initialization(self) -> None:
-        self.fmu.exitInitializationMode()
 
     def do_step(self, t: float, h: float) -> Step:
         status = self._do_step(self.c, t, h, True, *self._refs)
@@ -143,13 +143,6 @@ class Fmi3Calls:
         if status > WARNING:
             return Step(status, t)
         return Step(status, self._last.value if (early or terminate) else t + h, early, terminate)
-
-    def free(self) -> None:
-        if self.fmu is not None and getattr(self.fmu, "component", None):
-            self.fmu.freeInstance()
-        elif self.fmu is not None:
-            self.fmu.freeLibrary()
-        self.fmu = None
 
 
 def calls_for(md):
