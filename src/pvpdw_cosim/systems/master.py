@@ -435,7 +435,8 @@ class Master:
                     if n == self.plant:   # the plant's inputs over this step, for the record
                         p.get["Real"](p.c, self._in_vr, len(self._in_names), self._in)
                         inputs_now = dict(zip(self._in_names, self._in[:], strict=False))
-                    steps_done[n] = st = u.do_step(t, t_end - t)
+                    # a whole step is h itself (as without early return), not t_next - t
+                    steps_done[n] = st = u.do_step(t, h if t_end == t_next and t == k * h else t_end - t)
                     if st.terminate or st.status > fmi2Warning:
                         break
                     if n == self.plant and st.early:   # a heel strike: the others step to it
