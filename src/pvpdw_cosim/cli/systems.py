@@ -144,8 +144,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("cosim", help="run an .ssp system with the package's fmpy master (or libcosim)",
                        description="Co-simulate an SSP system with a fixed communication step. "
                        "Prints one line per heel strike of the biped as it comes; --json prints "
-                       "an object whose `steps` have the keys of `pvpdw gait --json`. Ctrl-C keeps "
-                       "the heel strikes so far (status 130).")
+                       "an object whose `steps` have the keys of `pvpdw gait --json`. A biped FMU "
+                       "that returns early from a step (FMI 3.0, `pvpdw system --fmi-version 3`) "
+                       "does so at each heel strike, where the controller's outputs are exchanged. "
+                       "Ctrl-C keeps the heel strikes so far (status 130).")
     p.add_argument("file", metavar="FILE.ssp")
     p.add_argument("--step", type=number, required=True, metavar="H",
                    help="communication step in s (> 0, at most 0.1: one heel strike per step)")

@@ -10,6 +10,11 @@ Orderings of a communication step from t to t + H:
   step an FMU gets the newest outputs of its sources, so a controller stepping after the
   plant sees the plant at t + H.
 
+Early return (FMI 3.0, when the biped's FMU offers it; Master's early_return): the biped
+steps first and returns at each heel strike; the other components get its outputs, step to
+the strike time, and their outputs go to the biped there (Master.run). The FMI calls of each
+FMU, FMI 2.0 or 3.0, are systems/fmi_calls.py's.
+
 The plant is the component whose FMU is the biped; one record is written per heel strike,
 with the keys of `pvpdw gait --json`'s steps (simulate.STEP_FIELDS and state_plus), and the
 biped's inputs over the communication step that held the heel strike (dphi, u1_ext, u2_ext).
