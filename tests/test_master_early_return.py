@@ -26,6 +26,11 @@ def system3():
 
 
 @pytest.fixture(scope="module")
+def system2():
+    return make_system("stabilized")[0]
+
+
+@pytest.fixture(scope="module")
 def reference(system3):
     return closed_loop(system3, N, EPS)
 
@@ -64,8 +69,7 @@ def test_without_early_return_the_error_is_larger_and_shrinks_with_h(system3, re
     assert err[0.1, False] > 3 * err[0.01, False]   # first order in H without early return
 
 
-def test_an_fmu_without_early_return_runs_the_old_mode_with_a_notice(system3, tmp_path, capsys):
-    system2, _ = make_system("stabilized")
+def test_an_fmu_without_early_return_runs_the_old_mode_with_a_notice(system2, tmp_path, capsys):
     with Master(system2, early_return=True) as m:
         asked = m.run(0.05, steps=3, perturb=EPS)
     with Master(system2) as m:
@@ -79,6 +83,21 @@ def test_an_fmu_without_early_return_runs_the_old_mode_with_a_notice(system3, tm
     assert main(["cosim", str(path), "--step", "0.05", "--steps", "2", "--early-return"]) == 0
     err = capsys.readouterr().err
     assert err == f"pvpdw: notice: {asked.notice}\n"
+
+
+def test_a_fall_ends_the_run_as_a_fall_in_both_modes(system2, system3):
+    """A torque pulse of 200 N m on the swing leg from t = 0 throws the biped over within
+    0.3 s: the run ends there (fell, the FMU's reason), with or without early return, FMI 3.0
+    or 2.0, at the same time (started on the gait, the controller's dphi is 0 until a heel strike)."""
+    def pulse(t):
+        return {("biped", "u2_ext"): 200.0 if t < 0.3 - 1e-9 else 0.0}
+    ends = []
+    for system, mode in ((system3, True), (system3, False), (system2, None)):
+        with Master(system, early_return=mode) as m:
+            run = m.run(0.01, steps=3, schedule=pulse)
+        assert run.fell and not run.steps and "fell" in run.reason and run.early_return is bool(mode)
+        ends.append(run.end_time)
+    assert min(ends) > 0.05 and max(ends) < 0.3 and max(ends) - min(ends) < 1e-6
 
 
 @pytest.mark.parametrize("h, message", [

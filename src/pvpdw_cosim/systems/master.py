@@ -35,7 +35,7 @@ from ctypes import c_double, c_int, c_uint
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fmpy.fmi2 import fmi2Warning
+from fmpy.fmi2 import fmi2Discard, fmi2Warning
 
 from pvpdw_cosim.errors import DataError, FMUError, InputError
 from pvpdw_cosim.params import STATES
@@ -450,8 +450,9 @@ class Master:
                                              f"the first communication step (H = {h:g} s), which the "
                                              "other components take first; use a shorter H")
                         strike, t_end = True, st.time
-                bad = [n for n, st in steps_done.items()
-                       if st.status > fmi2Warning or (st.terminate and n != self.plant)]
+                bad = [n for n, st in steps_done.items()   # the biped may end the run (a fall)
+                       if (st.status > fmi2Warning or st.terminate)
+                       and not (n == self.plant and st.terminate and st.status <= fmi2Discard)]
                 if bad:   # an error, or a component other than the biped that gave up
                     version = self.units[bad[0]].calls.version
                     raise self._fail(f"fmi{version}DoStep of {bad[0]} at t = {t:.9g} s failed")
