@@ -1,17 +1,10 @@
 /*
  * A small FMI 2.0 co-simulation layer for a controller given as one CasADi function.
  *
- * The controller's equations are CasADi-generated C (controller_model.c: ctrl_output(u, p)
- * -> y, u the Real inputs, p the parameters, y the Real outputs) and its variables come from
- * the generated header model_vars.h (written from the controller's table, e.g.
- * model/controllers/step_control.toml). The layer knows neither controller:
- *
- *  - without Integer inputs the controller is direct feedthrough: y = output(u, p) at the
- *    current inputs, whenever outputs are read (the PVPDW law);
- *  - with Integer inputs they are triggers: at the start of a communication step
- *    (fmi2DoStep), if an Integer input differs from its value at the last update (or there
- *    was none yet), y = output(u, p) is evaluated and held until the next trigger (the
- *    step-to-step controller, triggered by the biped's step_count).
+ * The controller itself (instance, evaluation, trigger rule: direct feedthrough without
+ * Integer inputs, a held update at each change of an Integer input with them) is
+ * controller_core.inc, shared with the FMI 3.0 layer fmi3_controller.c; the FMU state is
+ * fmu_state.inc (through fmi2_shared.inc).
  *
  * Inputs may be non-finite before initialization ends (an importer propagating start values
  * of a plant that has none yet); afterwards they are refused, as parameters out of range are.
@@ -29,126 +22,19 @@
 #include "fmi2Functions.h"
 #include "model_vars.h"
 
-#define NU (N_INPUTS > 0 ? N_INPUTS : 1)
-#define NY (N_OUTPUTS > 0 ? N_OUTPUTS : 1)
-#define NP (N_PARAMS > 0 ? N_PARAMS : 1)
-/* Value references are unique across types (model_vars.h): Reals 0 .. N_REAL - 1, then a
- * block of Integers from VR_INTEGER_BASE and one of Booleans from VR_BOOLEAN_BASE. */
-#define IV(vr) ((vr) - VR_INTEGER_BASE)   /* index into m->iv */
-#define BV(vr) ((vr) - VR_BOOLEAN_BASE)   /* index into m->bv */
+/* What controller_core.inc needs from this layer: FMI 2.0's types and status values. */
+#define LAYER_TYPE fmi2Type
+#define LAYER_CALLBACKS fmi2CallbackFunctions
+#define GLUE_STATUS fmi2Status
+#define GLUE_OK fmi2OK
+#define GLUE_ERROR fmi2Error
+#define DOSTEP_NAME "fmi2DoStep"
+#include "controller_core.inc"
 
-#define NI (N_INTEGER > 0 ? N_INTEGER : 1)
-#define NB (N_BOOLEAN > 0 ? N_BOOLEAN : 1)
-#define NT (N_INTEGER_INPUTS > 0 ? N_INTEGER_INPUTS : 1)
+static int layer_can_log(const Ctrl *m) { return m->cb.logger != NULL; }
 
-typedef enum {
-    ST_INSTANTIATED = 1 << 0,
-    ST_INIT = 1 << 1,
-    ST_STEP_DONE = 1 << 2,
-    ST_TERMINATED = 1 << 3,
-} Mode;
-#define ST_ANY (ST_INSTANTIATED | ST_INIT | ST_STEP_DONE | ST_TERMINATED)
-
-typedef struct {
-    /* ---- the FMU state (copied by get/set FMU state) */
-    int mode;
-    fmi2Type type;
-    int logging_on;
-    double time;
-    double r[N_REAL];
-    fmi2Integer iv[NI];
-    fmi2Boolean bv[NB];
-    fmi2Integer trigger_last[NT]; /* Integer inputs at the last update */
-    int sampled;                  /* an update has happened */
-    int outputs_dirty;            /* feedthrough: outputs must be evaluated again */
-    /* ---- not part of the FMU state */
-    char instance_name[128];
-    fmi2CallbackFunctions cb;
-    const double *arg[SZ_ARG];
-    double *res[SZ_RES];
-    casadi_int iw[SZ_IW];
-    double w[SZ_W];
-} Ctrl;
-
-#define STATE_BYTES (offsetof(Ctrl, instance_name))
-#define SERIAL_MAGIC 0x50564354u /* "PVCT" */
-
-static const char *CAT_NAMES[] = {"logEvents", "logStatusError", "logAll"};
-enum { LOG_EVENTS, LOG_ERROR, LOG_ALL };
-
-static void logmsg(Ctrl *m, fmi2Status status, int cat, const char *fmt, ...) {
-    char buf[1024];
-    va_list ap;
-    if (!m || !m->cb.logger) return;
-    if (!m->logging_on && status == fmi2OK) return;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof buf, fmt, ap);
-    va_end(ap);
-    m->cb.logger(m->cb.componentEnvironment, m->instance_name, status, CAT_NAMES[cat], "%s", buf);
-}
-
-#define FAIL(m, ...) (logmsg((m), fmi2Error, LOG_ERROR, __VA_ARGS__), fmi2Error)
-
-static const char *mode_name(int mode) {
-    return mode == ST_INSTANTIATED ? "instantiated" : mode == ST_INIT ? "initialization mode" :
-           mode == ST_STEP_DONE ? "step complete" : "terminated";
-}
-
-static int check_mode(Ctrl *m, const char *fn, int allowed) {
-    if (!m) return 0;
-    if (m->mode & allowed) return 1;
-    logmsg(m, fmi2Error, LOG_ERROR, "%s: not allowed in the current state (%s)", fn, mode_name(m->mode));
-    return 0;
-}
-
-/* ------------------------------------------------------------------ the controller */
-static void evaluate(Ctrl *m) {
-    double u[NU], p[NP], y[NY];
-    for (int i = 0; i < N_INPUTS; i++) u[i] = m->r[INPUT_VR[i]];
-    for (int i = 0; i < N_PARAMS; i++) p[i] = PARAM_VR[i] >= 0 ? m->r[PARAM_VR[i]] : 0.0;
-    m->arg[0] = u; m->arg[1] = p;
-    m->res[0] = y;
-    ctrl_output(m->arg, m->res, m->iw, m->w, 0);
-    for (int i = 0; i < N_OUTPUTS; i++) m->r[OUTPUT_VR[i]] = y[i];
-    m->outputs_dirty = 0;
-}
-
-static int triggered(const Ctrl *m) {
-    if (N_INTEGER_INPUTS == 0) return 0;
-    if (!m->sampled) return 1;
-    for (int i = 0; i < N_INTEGER_INPUTS; i++)
-        if (m->iv[IV(INTEGER_INPUT_VR[i])] != m->trigger_last[i]) return 1;
-    return 0;
-}
-
-/* A triggered update at the current inputs; 0, or -1 (with a message) on non-finite inputs. */
-static int update(Ctrl *m) {
-    for (int i = 0; i < N_INPUTS; i++)
-        if (!isfinite(m->r[INPUT_VR[i]])) {
-            logmsg(m, fmi2Error, LOG_ERROR, "fmi2DoStep: input %s = %g is not finite at t = %.12g s",
-                   REAL_NAME[INPUT_VR[i]], m->r[INPUT_VR[i]], m->time);
-            return -1;
-        }
-    evaluate(m);
-    for (int i = 0; i < N_INTEGER_INPUTS; i++) m->trigger_last[i] = m->iv[IV(INTEGER_INPUT_VR[i])];
-    m->sampled = 1;
-#ifdef VR_updates
-    m->iv[IV(VR_updates)] += 1;
-#endif
-    logmsg(m, fmi2OK, LOG_EVENTS, "update at t = %.12g s: %s = %.10g", m->time,
-           N_OUTPUTS ? REAL_NAME[OUTPUT_VR[0]] : "", N_OUTPUTS ? m->r[OUTPUT_VR[0]] : 0.0);
-    return 0;
-}
-
-static void set_defaults(Ctrl *m) {
-    for (int i = 0; i < N_REAL; i++) m->r[i] = REAL_START[i];
-    for (int i = 0; i < N_OUTPUTS; i++) m->r[OUTPUT_VR[i]] = 0.0; /* held outputs: no command yet */
-    for (int i = 0; i < N_INTEGER; i++) m->iv[i] = INTEGER_START[i];
-    for (int i = 0; i < NB; i++) m->bv[i] = fmi2False;
-    for (int i = 0; i < NT; i++) m->trigger_last[i] = 0;
-    m->time = 0;
-    m->sampled = 0;
-    m->outputs_dirty = 1;
+static void layer_log(Ctrl *m, fmi2Status status, const char *category, const char *text) {
+    m->cb.logger(m->cb.componentEnvironment, m->instance_name, status, category, "%s", text);
 }
 
 #define INSTANCE Ctrl

@@ -1,15 +1,12 @@
 /*
- * What the FMI layers (fmi2_biped.c, fmi2_controller.c) do alike: the FMU state, the status
- * calls, the range check of a Real and the calls both answer the same way. Included by them
+ * What the FMI 2.0 layers (fmi2_biped.c, fmi2_controller.c) do alike: the status calls and
+ * the calls both answer the same way, and the FMI 2.0 names of the FMU-state functions and
+ * the Real range check of fmu_state.inc (shared with the FMI 3.0 layers). Included by them
  * (after their helpers), not compiled on its own.
- *
- * An FMU state is a copy of the first STATE_BYTES bytes of the instance (everything that
- * changes while it runs; no pointers). Serialized, it carries a header with a magic number,
- * the size, the GUID and a checksum, so bytes of another build, truncated or changed bytes
- * are refused.
  *
  * The including layer defines before it:
  *   INSTANCE                      its instance type (a struct with `cb`, the callbacks)
+ *   LAYER_TYPE, GLUE_STATUS, GLUE_OK, GLUE_ERROR   (fmu_state.inc)
  *   STATE_BYTES, SERIAL_MAGIC     the size of the state and the magic number
  *   CHECK_MODE(m, fn, allowed)    1 if the call is allowed now, else 0 (and a logged error)
  *   FAIL(m, ...)                  logs an error and is fmi2Error
@@ -68,97 +65,33 @@ void fmi2FreeInstance(fmi2Component c) {
 }
 
 /* ------------------------------------------------------------------ FMU state */
-typedef struct { unsigned magic, bytes; char guid[48]; unsigned long long checksum; } SerialHeader;
-
-/* Whether bytes can be a state of this layer: its mode is one of the modes, its type offered. */
-static int state_plausible(const void *state) {
-    int mode;
-    fmi2Type type;
-    memcpy(&mode, (const char *)state + offsetof(INSTANCE, mode), sizeof mode);
-    memcpy(&type, (const char *)state + offsetof(INSTANCE, type), sizeof type);
-    return mode > 0 && (mode & (mode - 1)) == 0 && (mode & ST_ANY) == mode && TYPE_OFFERED(type);
-}
-
-static unsigned long long fnv1a(const unsigned char *p, size_t n) {
-    unsigned long long h = 1469598103934665603ULL;
-    for (size_t i = 0; i < n; i++) h = (h ^ p[i]) * 1099511628211ULL;
-    return h;
-}
+#define STATE_ALLOC(m, n) ((m)->cb.allocateMemory(1, (n)))
+#define STATE_FREE(m, p) ((m)->cb.freeMemory(p))
+#include "fmu_state.inc"
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    INSTANCE *m = (INSTANCE *)c;
-    if (!CHECK_MODE(m, "fmi2GetFMUstate", ST_ANY)) return fmi2Error;
-    if (!state) return FAIL(m, "fmi2GetFMUstate: null pointer");
-    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
-    if (!*state) return FAIL(m, "fmi2GetFMUstate: out of memory");
-    memcpy(*state, m, STATE_BYTES);
-    return fmi2OK;
+    return state_get((INSTANCE *)c, "fmi2GetFMUstate", state);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-    INSTANCE *m = (INSTANCE *)c;
-    if (!CHECK_MODE(m, "fmi2SetFMUstate", ST_ANY)) return fmi2Error;
-    if (!state) return FAIL(m, "fmi2SetFMUstate: null state");
-    if (!state_plausible(state)) return FAIL(m, "fmi2SetFMUstate: not a state of this FMU");
-    if (((const INSTANCE *)state)->type != m->type) return FAIL(m, "fmi2SetFMUstate: state of another interface type");
-    memcpy(m, state, STATE_BYTES);
-    return fmi2OK;
+    return state_set((INSTANCE *)c, "fmi2SetFMUstate", state);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    INSTANCE *m = (INSTANCE *)c;
-    if (!m) return fmi2Error;
-    if (state && *state) {
-        m->cb.freeMemory(*state);
-        *state = NULL;
-    }
-    return fmi2OK;
+    return state_free((INSTANCE *)c, state);
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    INSTANCE *m = (INSTANCE *)c;
     (void)state;
-    if (!CHECK_MODE(m, "fmi2SerializedFMUstateSize", ST_ANY)) return fmi2Error;
-    if (!size) return FAIL(m, "fmi2SerializedFMUstateSize: null pointer");
-    *size = sizeof(SerialHeader) + STATE_BYTES;
-    return fmi2OK;
+    return state_size((INSTANCE *)c, "fmi2SerializedFMUstateSize", size);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
-    INSTANCE *m = (INSTANCE *)c;
-    SerialHeader h;
-    if (!CHECK_MODE(m, "fmi2SerializeFMUstate", ST_ANY)) return fmi2Error;
-    if (!state || !bytes) return FAIL(m, "fmi2SerializeFMUstate: null pointer");
-    if (size < sizeof h + STATE_BYTES) return FAIL(m, "fmi2SerializeFMUstate: buffer of %zu bytes is too small", size);
-    memset(&h, 0, sizeof h);
-    h.magic = SERIAL_MAGIC;
-    h.bytes = (unsigned)STATE_BYTES;
-    snprintf(h.guid, sizeof h.guid, "%s", MODEL_GUID);
-    h.checksum = fnv1a((const unsigned char *)state, STATE_BYTES);
-    memcpy(bytes, &h, sizeof h);
-    memcpy(bytes + sizeof h, state, STATE_BYTES);
-    return fmi2OK;
+    return state_serialize((INSTANCE *)c, "fmi2SerializeFMUstate", state, bytes, size);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
-    INSTANCE *m = (INSTANCE *)c;
-    SerialHeader h;
-    char guid[sizeof h.guid];
-    if (!CHECK_MODE(m, "fmi2DeSerializeFMUstate", ST_ANY)) return fmi2Error;
-    if (!bytes || !state) return FAIL(m, "fmi2DeSerializeFMUstate: null pointer");
-    if (size != sizeof h + STATE_BYTES) return FAIL(m, "fmi2DeSerializeFMUstate: %zu bytes is not a state of this FMU", size);
-    memcpy(&h, bytes, sizeof h);
-    memset(guid, 0, sizeof guid); /* the whole field, zero padding included, as written */
-    snprintf(guid, sizeof guid, "%s", MODEL_GUID);
-    if (h.magic != SERIAL_MAGIC || h.bytes != STATE_BYTES || memcmp(h.guid, guid, sizeof guid) != 0)
-        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (GUID %s)", MODEL_GUID);
-    if (h.checksum != fnv1a((const unsigned char *)bytes + sizeof h, STATE_BYTES) ||
-        !state_plausible(bytes + sizeof h))
-        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are corrupted (checksum or content does not match)");
-    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
-    if (!*state) return FAIL(m, "fmi2DeSerializeFMUstate: out of memory");
-    memcpy(*state, bytes + sizeof h, STATE_BYTES);
-    return fmi2OK;
+    return state_deserialize((INSTANCE *)c, "fmi2DeSerializeFMUstate", bytes, size, state);
 }
 
 /* ------------------------------------------------------------------ status */
@@ -216,21 +149,6 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 }
 
 /* ------------------------------------------------------------------ alike in both layers */
-static const char *real_check(int vr, double v, char *buf, size_t n) {
-    const double lo = REAL_MIN[vr], hi = REAL_MAX[vr];
-    if (!isfinite(v)) {
-        snprintf(buf, n, "%s = %g is not a finite number", REAL_NAME[vr], v);
-        return buf;
-    }
-    if ((!isnan(lo) && (REAL_MIN_EXCL[vr] ? v <= lo : v < lo)) ||
-        (!isnan(hi) && (REAL_MAX_EXCL[vr] ? v >= hi : v > hi))) {
-        snprintf(buf, n, "%s = %g is outside its valid range %c%g, %g%c", REAL_NAME[vr], v,
-                 REAL_MIN_EXCL[vr] ? '(' : '[', lo, hi, REAL_MAX_EXCL[vr] ? ')' : ']');
-        return buf;
-    }
-    return NULL;
-}
-
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     INSTANCE *m = (INSTANCE *)c;
     if (!CHECK_MODE(m, "fmi2EnterInitializationMode", ST_INSTANTIATED)) return fmi2Error;

@@ -51,13 +51,19 @@ static void layer_log(Model *m, fmi3Status status, const char *category, const c
 /* Value references beyond the table's: the independent variable and the event indicators. */
 #define VR_TIME ((unsigned)N_VR)
 #define VR_INDICATOR(k) ((unsigned)N_VR + 1u + (unsigned)(k))
-#define SERIAL_MAGIC3 0x50565033u /* "PVP3" */
 
 #define CHECK(m, fn, allowed) check_state((m), (fn), (allowed))
 
-/* ------------------------------------------------------------------ instance */
-const char *fmi3GetVersion(void) { return fmi3Version; }
+/* What fmi3_shared.inc (and fmu_state.inc) need: the instance, its modes and types. */
+#undef SERIAL_MAGIC
+#define SERIAL_MAGIC 0x50565033u /* "PVP3": an FMI 2.0 state of the same GUID is refused */
+#define INSTANCE Model
+#define CHECK_MODE(m, fn, allowed) check_state((m), (fn), (allowed))
+#define TYPE_OFFERED(t) ((t) == KIND_ME || (t) == KIND_CS)
+#define TYPES_OFFERED "model exchange and co-simulation"
+#include "fmi3_shared.inc"
 
+/* ------------------------------------------------------------------ instance */
 static fmi3Instance instantiate(fmi3String name, fmi3String token, fmi3Boolean loggingOn,
                                 fmi3InstanceEnvironment env, fmi3LogMessageCallback log,
                                 Fmi3Kind kind, int event_mode_used, int early_return_allowed,
@@ -110,34 +116,6 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     }
     return instantiate(name, token, loggingOn, env, log, KIND_CS, eventModeUsed ? 1 : 0,
                        earlyReturnAllowed ? 1 : 0, "fmi3InstantiateCoSimulation");
-}
-
-fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token, fmi3String resources,
-                                               fmi3Boolean visible, fmi3Boolean loggingOn,
-                                               fmi3InstanceEnvironment env, fmi3LogMessageCallback log,
-                                               fmi3ClockUpdateCallback clockUpdate,
-                                               fmi3LockPreemptionCallback lock,
-                                               fmi3UnlockPreemptionCallback unlock) {
-    (void)name; (void)token; (void)resources; (void)visible; (void)loggingOn;
-    (void)clockUpdate; (void)lock; (void)unlock;
-    if (log) log(env, fmi3Error, "logStatusError", "fmi3InstantiateScheduledExecution: " MODEL_IDENTIFIER_STR
-                 " offers model exchange and co-simulation, not scheduled execution");
-    return NULL;
-}
-
-void fmi3FreeInstance(fmi3Instance c) { free(c); }
-
-fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t n, const fmi3String cats[]) {
-    Model *m = (Model *)c;
-    if (!m) return fmi3Error;
-    for (size_t i = 0; i < n; i++) {
-        int ok = 0;
-        for (size_t k = 0; k < sizeof CAT_NAMES / sizeof *CAT_NAMES; k++)
-            if (cats && cats[i] && strcmp(cats[i], CAT_NAMES[k]) == 0) ok = 1;
-        if (!ok) return FAIL(m, "fmi3SetDebugLogging: unknown log category %s", cats && cats[i] ? cats[i] : "(null)");
-    }
-    m->logging_on = loggingOn ? 1 : 0;
-    return fmi3OK;
 }
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolDefined, fmi3Float64 tol,
@@ -202,18 +180,6 @@ static int vr_ok3(Model *m, const char *fn, fmi3ValueReference vr, VarType want)
     return 0;
 }
 
-static int counts_ok(Model *m, const char *fn, size_t nvr, size_t nv, const void *vr, const void *v) {
-    if (nvr != nv) {
-        logmsg(m, fmi3Error, LOG_ERROR, "%s: %zu value references but %zu values (all variables are scalars)", fn, nvr, nv);
-        return 0;
-    }
-    if (nvr > 0 && (!vr || !v)) {
-        logmsg(m, fmi3Error, LOG_ERROR, "%s: null array", fn);
-        return 0;
-    }
-    return 1;
-}
-
 fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 value[], size_t nv) {
     Model *m = (Model *)c;
     double x[NX], z[N_INDICATORS];
@@ -256,22 +222,6 @@ fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     return fmi3OK;
 }
 
-/* The range check of a Real value (as fmi2_shared.inc's, with the same message). */
-static const char *real_check3(int vr, double v, char *buf, size_t n) {
-    const double lo = REAL_MIN[vr], hi = REAL_MAX[vr];
-    if (!isfinite(v)) {
-        snprintf(buf, n, "%s = %g is not a finite number", REAL_NAME[vr], v);
-        return buf;
-    }
-    if ((!isnan(lo) && (REAL_MIN_EXCL[vr] ? v <= lo : v < lo)) ||
-        (!isnan(hi) && (REAL_MAX_EXCL[vr] ? v >= hi : v > hi))) {
-        snprintf(buf, n, "%s = %g is outside its valid range %c%g, %g%c", REAL_NAME[vr], v,
-                 REAL_MIN_EXCL[vr] ? '(' : '[', lo, hi, REAL_MAX_EXCL[vr] ? ')' : ']');
-        return buf;
-    }
-    return NULL;
-}
-
 fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 value[], size_t nv) {
     Model *m = (Model *)c;
     char buf[300];
@@ -291,7 +241,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
             return FAIL(m, "fmi3SetFloat64: %s is %s and cannot be set", REAL_NAME[vr[i]],
                         kind == KIND_DERIVATIVE ? "a derivative" : "an output");
         }
-        if (real_check3(vr[i], value[i], buf, sizeof buf)) return FAIL(m, "fmi3SetFloat64: %s", buf);
+        if (real_check(vr[i], value[i], buf, sizeof buf)) return FAIL(m, "fmi3SetFloat64: %s", buf);
     }
     for (size_t i = 0; i < n; i++) {
         if (REAL_KIND[vr[i]] == KIND_INPUT && m->r[vr[i]] != value[i]) input_changed = 1;
@@ -327,197 +277,6 @@ fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     for (size_t i = 0; i < n; i++) m->bv[BV(vr[i])] = value[i] ? 1 : 0;
     m->outputs_dirty = 1;
     m->vectors_dirty = 1;
-    return fmi3OK;
-}
-
-/* The types the model has none of: every access with a value reference is an error. */
-#define NO_SUCH_TYPE(fn, what, sig)                                                         \
-    fmi3Status fn sig {                                                                     \
-        Model *m = (Model *)c;                                                              \
-        if (!CHECK(m, #fn, ST_ANY)) return fmi3Error;                                       \
-        if (n == 0) return fmi3OK;                                                          \
-        return FAIL(m, #fn ": the model has no " what " variables (value reference %u)",    \
-                    vr ? (unsigned)vr[0] : 0u);                                             \
-    }
-#define GETSIG(T) (fmi3Instance c, const fmi3ValueReference vr[], size_t n, T value[], size_t nv)
-#define SETSIG(T) (fmi3Instance c, const fmi3ValueReference vr[], size_t n, const T value[], size_t nv)
-NO_SUCH_TYPE(fmi3GetFloat32, "Float32", GETSIG(fmi3Float32))
-NO_SUCH_TYPE(fmi3GetInt8, "Int8", GETSIG(fmi3Int8))
-NO_SUCH_TYPE(fmi3GetUInt8, "UInt8", GETSIG(fmi3UInt8))
-NO_SUCH_TYPE(fmi3GetInt16, "Int16", GETSIG(fmi3Int16))
-NO_SUCH_TYPE(fmi3GetUInt16, "UInt16", GETSIG(fmi3UInt16))
-NO_SUCH_TYPE(fmi3GetUInt32, "UInt32", GETSIG(fmi3UInt32))
-NO_SUCH_TYPE(fmi3GetInt64, "Int64", GETSIG(fmi3Int64))
-NO_SUCH_TYPE(fmi3GetUInt64, "UInt64", GETSIG(fmi3UInt64))
-NO_SUCH_TYPE(fmi3GetString, "String", GETSIG(fmi3String))
-NO_SUCH_TYPE(fmi3SetFloat32, "Float32", SETSIG(fmi3Float32))
-NO_SUCH_TYPE(fmi3SetInt8, "Int8", SETSIG(fmi3Int8))
-NO_SUCH_TYPE(fmi3SetUInt8, "UInt8", SETSIG(fmi3UInt8))
-NO_SUCH_TYPE(fmi3SetInt16, "Int16", SETSIG(fmi3Int16))
-NO_SUCH_TYPE(fmi3SetUInt16, "UInt16", SETSIG(fmi3UInt16))
-NO_SUCH_TYPE(fmi3SetUInt32, "UInt32", SETSIG(fmi3UInt32))
-NO_SUCH_TYPE(fmi3SetInt64, "Int64", SETSIG(fmi3Int64))
-NO_SUCH_TYPE(fmi3SetUInt64, "UInt64", SETSIG(fmi3UInt64))
-NO_SUCH_TYPE(fmi3SetString, "String", SETSIG(fmi3String))
-NO_SUCH_TYPE(fmi3GetBinary, "Binary",
-             (fmi3Instance c, const fmi3ValueReference vr[], size_t n, size_t sizes[], fmi3Binary value[], size_t nv))
-NO_SUCH_TYPE(fmi3SetBinary, "Binary",
-             (fmi3Instance c, const fmi3ValueReference vr[], size_t n, const size_t sizes[], const fmi3Binary value[], size_t nv))
-NO_SUCH_TYPE(fmi3GetClock, "Clock", (fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Clock value[]))
-NO_SUCH_TYPE(fmi3SetClock, "Clock", (fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Clock value[]))
-NO_SUCH_TYPE(fmi3GetIntervalDecimal, "Clock",
-             (fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 i[], fmi3IntervalQualifier q[]))
-NO_SUCH_TYPE(fmi3GetIntervalFraction, "Clock",
-             (fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3UInt64 k[], fmi3UInt64 r[], fmi3IntervalQualifier q[]))
-NO_SUCH_TYPE(fmi3GetShiftDecimal, "Clock", (fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 s[]))
-NO_SUCH_TYPE(fmi3GetShiftFraction, "Clock",
-             (fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3UInt64 k[], fmi3UInt64 r[]))
-NO_SUCH_TYPE(fmi3SetIntervalDecimal, "Clock", (fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 i[]))
-NO_SUCH_TYPE(fmi3SetIntervalFraction, "Clock",
-             (fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 k[], const fmi3UInt64 r[]))
-NO_SUCH_TYPE(fmi3SetShiftDecimal, "Clock", (fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 s[]))
-NO_SUCH_TYPE(fmi3SetShiftFraction, "Clock",
-             (fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3UInt64 k[], const fmi3UInt64 r[]))
-
-/* A call that does not apply to this FMU: fmi3Error with a message saying why. */
-static fmi3Status not_provided(Model *m, const char *fn, const char *why) {
-    if (!CHECK(m, fn, ST_ANY)) return fmi3Error;
-    return FAIL(m, "%s: %s", fn, why);
-}
-
-fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference vr, size_t *n) {
-    (void)vr; (void)n;
-    return not_provided((Model *)c, "fmi3GetNumberOfVariableDependencies",
-                        "not provided; the dependencies are in modelDescription.xml (ModelStructure)");
-}
-
-fmi3Status fmi3GetVariableDependencies(fmi3Instance c, fmi3ValueReference dep, size_t ei[], fmi3ValueReference ind[],
-                                       size_t eii[], fmi3DependencyKind kinds[], size_t n) {
-    (void)dep; (void)ei; (void)ind; (void)eii; (void)kinds; (void)n;
-    return not_provided((Model *)c, "fmi3GetVariableDependencies",
-                        "not provided; the dependencies are in modelDescription.xml (ModelStructure)");
-}
-
-fmi3Status fmi3EnterConfigurationMode(fmi3Instance c) {
-    return not_provided((Model *)c, "fmi3EnterConfigurationMode", "the model has no structural parameters");
-}
-
-fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
-    return not_provided((Model *)c, "fmi3ExitConfigurationMode", "the model has no structural parameters");
-}
-
-fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
-    return not_provided((Model *)c, "fmi3EvaluateDiscreteStates", "the model has no clocks");
-}
-
-fmi3Status fmi3GetOutputDerivatives(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
-                                    const fmi3Int32 orders[], fmi3Float64 values[], size_t nv) {
-    (void)vr; (void)orders; (void)values; (void)nv;
-    if (n == 0) return CHECK((Model *)c, "fmi3GetOutputDerivatives", ST_ANY) ? fmi3OK : fmi3Error;
-    return not_provided((Model *)c, "fmi3GetOutputDerivatives",
-                        "output derivatives are not provided (maxOutputDerivativeOrder is 0)");
-}
-
-fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference clock, fmi3Float64 t) {
-    (void)clock; (void)t;
-    return not_provided((Model *)c, "fmi3ActivateModelPartition",
-                        "the FMU offers no scheduled execution (no model partitions)");
-}
-
-/* ------------------------------------------------------------------ FMU state */
-/* As fmi2_shared.inc: a state is a copy of the first STATE_BYTES bytes of the instance;
- * serialized with a header (magic, size, GUID, checksum) so foreign or changed bytes are refused. */
-typedef struct { unsigned magic, bytes; char guid[48]; unsigned long long checksum; } SerialHeader3;
-
-static int state_plausible3(const void *state) {
-    int mode;
-    Fmi3Kind type;
-    memcpy(&mode, (const char *)state + offsetof(Model, mode), sizeof mode);
-    memcpy(&type, (const char *)state + offsetof(Model, type), sizeof type);
-    return mode > 0 && (mode & (mode - 1)) == 0 && (mode & ST_ANY) == mode && (type == KIND_ME || type == KIND_CS);
-}
-
-static unsigned long long fnv1a3(const unsigned char *p, size_t n) {
-    unsigned long long h = 1469598103934665603ULL;
-    for (size_t i = 0; i < n; i++) h = (h ^ p[i]) * 1099511628211ULL;
-    return h;
-}
-
-fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state) {
-    Model *m = (Model *)c;
-    if (!CHECK(m, "fmi3GetFMUState", ST_ANY)) return fmi3Error;
-    if (!state) return FAIL(m, "fmi3GetFMUState: null pointer");
-    if (!*state) *state = malloc(STATE_BYTES);
-    if (!*state) return FAIL(m, "fmi3GetFMUState: out of memory");
-    memcpy(*state, m, STATE_BYTES);
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState state) {
-    Model *m = (Model *)c;
-    if (!CHECK(m, "fmi3SetFMUState", ST_ANY)) return fmi3Error;
-    if (!state) return FAIL(m, "fmi3SetFMUState: null state");
-    if (!state_plausible3(state)) return FAIL(m, "fmi3SetFMUState: not a state of this FMU");
-    if (((const Model *)state)->type != m->type) return FAIL(m, "fmi3SetFMUState: state of another interface type");
-    memcpy(m, state, STATE_BYTES);
-    return fmi3OK;
-}
-
-fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
-    if (!c) return fmi3Error;
-    if (state && *state) {
-        free(*state);
-        *state = NULL;
-    }
-    return fmi3OK;
-}
-
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState state, size_t *size) {
-    Model *m = (Model *)c;
-    (void)state;
-    if (!CHECK(m, "fmi3SerializedFMUStateSize", ST_ANY)) return fmi3Error;
-    if (!size) return FAIL(m, "fmi3SerializedFMUStateSize: null pointer");
-    *size = sizeof(SerialHeader3) + STATE_BYTES;
-    return fmi3OK;
-}
-
-static void guid_field(char *guid, size_t n) {
-    memset(guid, 0, n); /* the whole field, zero padding included */
-    snprintf(guid, n, "%s", MODEL_GUID);
-}
-
-fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState state, fmi3Byte bytes[], size_t size) {
-    Model *m = (Model *)c;
-    SerialHeader3 h;
-    if (!CHECK(m, "fmi3SerializeFMUState", ST_ANY)) return fmi3Error;
-    if (!state || !bytes) return FAIL(m, "fmi3SerializeFMUState: null pointer");
-    if (size < sizeof h + STATE_BYTES) return FAIL(m, "fmi3SerializeFMUState: buffer of %zu bytes is too small", size);
-    memset(&h, 0, sizeof h);
-    h.magic = SERIAL_MAGIC3;
-    h.bytes = (unsigned)STATE_BYTES;
-    guid_field(h.guid, sizeof h.guid);
-    h.checksum = fnv1a3((const unsigned char *)state, STATE_BYTES);
-    memcpy(bytes, &h, sizeof h);
-    memcpy(bytes + sizeof h, state, STATE_BYTES);
-    return fmi3OK;
-}
-
-fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte bytes[], size_t size, fmi3FMUState *state) {
-    Model *m = (Model *)c;
-    SerialHeader3 h;
-    char guid[sizeof h.guid];
-    if (!CHECK(m, "fmi3DeserializeFMUState", ST_ANY)) return fmi3Error;
-    if (!bytes || !state) return FAIL(m, "fmi3DeserializeFMUState: null pointer");
-    if (size != sizeof h + STATE_BYTES) return FAIL(m, "fmi3DeserializeFMUState: %zu bytes is not a state of this FMU", size);
-    memcpy(&h, bytes, sizeof h);
-    guid_field(guid, sizeof guid);
-    if (h.magic != SERIAL_MAGIC3 || h.bytes != STATE_BYTES || memcmp(h.guid, guid, sizeof guid) != 0)
-        return FAIL(m, "fmi3DeserializeFMUState: the bytes are not a state of this FMU (GUID %s)", MODEL_GUID);
-    if (h.checksum != fnv1a3(bytes + sizeof h, STATE_BYTES) || !state_plausible3(bytes + sizeof h))
-        return FAIL(m, "fmi3DeserializeFMUState: the bytes are corrupted (checksum or content does not match)");
-    if (!*state) *state = malloc(STATE_BYTES);
-    if (!*state) return FAIL(m, "fmi3DeserializeFMUState: out of memory");
-    memcpy(*state, bytes + sizeof h, STATE_BYTES);
     return fmi3OK;
 }
 

@@ -34,7 +34,6 @@ FMI_VERSION = "2.0"   # the default of the FMUs built here (binaries folders: pl
 FMI_VERSIONS = ("2.0", "3.0")
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
-FMI3_LAYER = "fmi3_biped.c"   # the FMI 3.0 layer of the biped (over the same biped_model.inc)
 LAYER_FILES = tuple(BIPED.layer)
 
 
@@ -60,7 +59,7 @@ def build_key(model: FMUModel = BIPED, fmi_version: str = FMI_VERSION) -> str:
     files = _package_files(model)
     if fmi_version != FMI_VERSION:
         h.update(f"fmi {fmi_version}".encode())
-        files.append(Path(str(resources.files("pvpdw_cosim.fmu_build") / FMI3_LAYER)))
+        files += model.layer_files(model.layer3)
     for f in files:
         h.update(f.name.encode())
         h.update(f.read_bytes())
@@ -75,7 +74,8 @@ def write_sources(dest: Path, model: FMUModel = BIPED, fmi_version: str = FMI_VE
     """Write a self-contained C source tree (model, FMI layer, headers, CMakeLists.txt).
 
     Returns the GUID. The tree builds with `cmake -S dest -B build` and no Python (for FMI
-    3.0 with -DPVPDW_FMI_VERSION=3: the tree then also holds fmi3_biped.c and its headers).
+    3.0 with -DPVPDW_FMI_VERSION=3: the tree then also holds the model's FMI 3.0 layer
+    (`layer3`, e.g. fmi3_biped.c) and the FMI 3.0 headers).
     """
     dest.mkdir(parents=True, exist_ok=True)
     guid = codegen.generate(dest, model=model)
@@ -86,7 +86,8 @@ def write_sources(dest: Path, model: FMUModel = BIPED, fmi_version: str = FMI_VE
     for name in FMI_HEADERS:
         shutil.copyfile(headers / name, dest / name)
     if fmi_version == "3.0":
-        (dest / FMI3_LAYER).write_bytes((layer / FMI3_LAYER).read_bytes())
+        for name, source in model.layer3.items():
+            (dest / name).write_bytes((layer / source).read_bytes())
         for name in FMI3_HEADERS:
             shutil.copyfile(headers / name, dest / name)
     return guid
@@ -157,8 +158,9 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
               fp_contract: bool = False, fmi_version: str | int = FMI_VERSION) -> Path:
     """Build the FMU of `model` (the biped: both interfaces) and return its path.
 
-    `fmi_version`: 2 (the default) or 3 (the biped only: fmu_build/fmi3_biped.c, with a
-    modelDescription.xml of FMI 3.0 from the same table; binaries in platform-tuple folders).
+    `fmi_version`: 2 (the default) or 3 (the model's FMI 3.0 layer, `layer3`, e.g.
+    fmu_build/fmi3_biped.c, with a modelDescription.xml of FMI 3.0 from the same table;
+    binaries in platform-tuple folders).
 
     `platforms`: the platforms whose binaries it carries (pvpdw_cosim.fmu.platforms.resolve:
     None = the host's only, "all", or platform tuples). With `with_sources` the C sources go
@@ -166,8 +168,8 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
     the FMU. `fp_contract` (for measurements) builds with fused multiply-adds.
     """
     fmi_version = fmi_version_of(fmi_version)
-    if fmi_version == "3.0" and model is not BIPED:
-        raise InputError(f"{model.identifier}: only the biped has an FMI 3.0 layer")
+    if fmi_version == "3.0" and not model.layer3:
+        raise InputError(f"{model.identifier}: the model has no FMI 3.0 layer")
     if fmi_version == "3.0" and with_sources:
         raise InputError("a source FMU (--with-sources) is built for FMI 2 only; the FMI 3.0 FMU "
                          "carries binaries")

@@ -59,13 +59,17 @@ def _value_attributes(v: Variable, ref_of: dict[str, int]) -> dict[str, str]:
 
 
 def _dependencies(table: Table, jacobian: ca.Function, index_of: dict[str, int]) -> dict[str, str]:
-    """For each derivative and continuous output: the states and inputs it depends on."""
+    """For each derivative and output: the states and inputs it depends on (references in
+    `index_of`; an Integer input, a controller's trigger, acts on every output)."""
     sp = jacobian.sparsity_out(0)
     rows = [f"der({s.name})" for s in table.section("state")] + table.names("output")
     cols = table.names("state") + [v.name for v in table.section("input") if v.type == "Real"]
     deps: dict[str, list[int]] = {r: [] for r in rows}
     for r, c in zip(*sp.get_triplet()):
         deps[rows[r]].append(index_of[cols[c]])
+    triggers = [index_of[v.name] for v in table.section("input") if v.type == "Integer"]
+    for name in table.names("output"):   # an Integer input (a trigger) acts on every output
+        deps[name] = sorted(set(deps[name]) | set(triggers))
     return {r: " ".join(str(i) for i in sorted(d)) for r, d in deps.items()}
 
 
@@ -114,9 +118,6 @@ def model_description(table: Table, guid: str, jacobian_sparsity: ca.Function,
     for v in table.variables:
         mv.append(_scalar(v, index_of))
     deps = _dependencies(table, jacobian_sparsity, index_of)
-    triggers = [index_of[v.name] for v in table.section("input") if v.type == "Integer"]
-    for name in table.names("output"):   # an Integer input (a trigger) acts on every output
-        deps[name] = " ".join(str(i) for i in sorted({int(i) for i in deps[name].split()} | set(triggers)))
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
     for v in table.variables:
@@ -160,7 +161,8 @@ def model_description3(table: Table, guid: str, jacobian_sparsity: ca.Function,
                        model: FMUModel = BIPED) -> str:
     """The FMI 3.0 modelDescription.xml of `model` from the same table: Float64, Int32 and
     Boolean variables, an independent `time`, the event indicators as variables; co-simulation
-    with event mode and early return, and model exchange."""
+    (with event mode and early return if the model has events: `fmi3_event_mode`), and model
+    exchange if the model offers it."""
     vr_of = {v.name: v.value_reference for v in table.variables}
     extra = fmi3_extra_references(table, model)
     flag = {True: "true", False: "false"}
@@ -177,8 +179,9 @@ def model_description3(table: Table, guid: str, jacobian_sparsity: ca.Function,
     if model.model_exchange:
         ET.SubElement(root, "ModelExchange", {**common, "needsCompletedIntegratorStep": "false"})
     ET.SubElement(root, "CoSimulation", {
-        **common, "canHandleVariableCommunicationStepSize": "true", "hasEventMode": "true",
-        "mightReturnEarlyFromDoStep": "true", "canReturnEarlyAfterIntermediateUpdate": "false",
+        **common, "canHandleVariableCommunicationStepSize": "true", "hasEventMode": flag[model.fmi3_event_mode],
+        "mightReturnEarlyFromDoStep": flag[model.fmi3_event_mode],
+        "canReturnEarlyAfterIntermediateUpdate": "false",
         "providesIntermediateUpdate": "false", "maxOutputDerivativeOrder": "0"})
     units = ET.SubElement(root, "UnitDefinitions")
     for u in sorted({v.unit for v in table.variables if v.unit} | {"s"}):

@@ -1,6 +1,7 @@
 """The controller FMUs, built by the biped's pipeline (pvpdw_cosim.fmu) from their tables
 (model/controllers/*.toml), their CasADi functions (model/controllers.py) and one generic
-FMI layer (fmu_build/fmi2_controller.c)."""
+FMI layer (fmu_build/fmi2_controller.c, or fmi3_controller.c for FMI 3.0, over the same
+controller_core.inc)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,12 +10,13 @@ from pvpdw_cosim.fmu.build import ensure_fmu
 from pvpdw_cosim.fmu.model import BIPED, FMUModel
 from pvpdw_cosim.model import controllers
 
-_LAYER = {"fmi2_controller.c": "fmi2_controller.c", "fmi2_shared.inc": "fmi2_shared.inc",
+_LAYER = {**{n: n for n in ("fmi2_controller.c", "controller_core.inc", "fmi2_shared.inc", "fmu_state.inc")},
           "CMakeLists.txt": "CMakeLists_controller.txt"}
+_LAYER3 = {n: n for n in ("fmi3_controller.c", "fmi3_shared.inc")}
 _LOGS = {"logEvents": "controller updates", "logStatusError": "rejected calls and invalid values",
          "logAll": "everything"}
-_COMMON = dict(layer=_LAYER, c_prefix="ctrl_", model_c="controller_model.c", model_exchange=False,
-               provides_directional_derivative=False, model_files=("variables.py", "biped.py",
+_COMMON = dict(layer=_LAYER, layer3=_LAYER3, c_prefix="ctrl_", model_c="controller_model.c", model_exchange=False,
+               provides_directional_derivative=False, fmi3_event_mode=False, model_files=("variables.py", "biped.py",
                                                                    "controllers.py"))
 
 PVPDW_LAW = FMUModel(
