@@ -17,7 +17,9 @@ import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
+from pvpdw_cosim.export.crosscheck import recorded_input
 from pvpdw_cosim.fmu.build import ensure_fmu
+from pvpdw_cosim.systems.controllers import MODELS
 
 T_END = 2.7   # two heel strikes of the Table I gait (T = 1.274 s)
 OUT = ["t_impact_last", "step_count", "theta1"]
@@ -88,9 +90,15 @@ def test_model_description_and_validate(fmu3):
     assert binary in zipfile.ZipFile(fmu3).namelist()
 
 
-def test_every_fmi3_function_fmpy_binds_is_exported_and_nothing_else(fmu3, tmp_path):
+@pytest.fixture(scope="module")
+def controllers3() -> dict[str, Path]:
+    return {name: ensure_fmu(MODELS[name], fmi_version=3) for name in ("pvpdw_law", "stepcontrol")}
+
+
+@pytest.mark.parametrize("which", ["biped", "pvpdw_law", "stepcontrol"])
+def test_every_fmi3_function_fmpy_binds_is_exported_and_nothing_else(fmu3, controllers3, which, tmp_path):
     bound = set(re.findall(r"def (fmi3\w+)\(", Path(fmpy.fmi3.__file__).read_text()))
-    with zipfile.ZipFile(fmu3) as z:
+    with zipfile.ZipFile(fmu3 if which == "biped" else controllers3[which]) as z:
         member = next(n for n in z.namelist() if n.startswith("binaries/"))
         lib = tmp_path / "lib.so"
         lib.write_bytes(z.read(member))
@@ -320,3 +328,79 @@ def test_a_fall_ends_the_run_at_the_fmi2_fall_time(fmu3, fmu_path):
         _close(three)
         two.freeInstance()
         shutil.rmtree(d2, ignore_errors=True)
+
+
+# ---------------------------------------------------------------- the controllers as FMI 3.0
+GAINS = {"K_theta1": 0.5, "K_dtheta1": -0.2, "K_dtheta2": 0.1, "theta1_star": -0.25,
+         "dtheta1_star": 0.67, "dtheta2_star": 0.68}   # any gains: dphi then moves at each strike
+
+
+@pytest.mark.parametrize("name, starts", [("pvpdw_law", {"phi": 0.02}), ("stepcontrol", GAINS)])
+def test_controllers_give_the_fmi2_outputs_bit_for_bit(controllers3, name, starts):
+    """Fed the biped's recorded outputs (Table I run, two heel strikes), the FMI 3.0 controller
+    returns exactly the FMI 2.0 one's outputs at every communication point."""
+    stimuli = recorded_input(name, {"StartTime": 0.0, "StopTime": T_END, "StepSize": 0.01, "RelTol": 1e-10})
+    runs = [fmpy.simulate_fmu(str(p), stop_time=T_END, output_interval=0.01, input=stimuli, start_values=starts)
+            for p in (ensure_fmu(MODELS[name]), controllers3[name])]
+    names = runs[0].dtype.names[1:]
+    assert names == runs[1].dtype.names[1:] and len(runs[0]) == len(runs[1]) == len(stimuli)
+    for n in names:
+        assert np.array_equal(runs[0][n], runs[1][n]), n
+    out = runs[1][names[0]]
+    assert len(np.unique(out)) > 2   # the output follows its input (not a constant)
+    if name == "stepcontrol":
+        assert runs[1]["updates"][-1] == 3   # the start, then one update per heel strike
+
+
+def test_controller_state_round_trips_through_serialization(controllers3):
+    fmu = controllers3["stepcontrol"]
+    log = Log()
+    s, vr = _slave(fmu, log)
+    ins = [vr[n] for n in ("theta1_plus", "dtheta1_plus", "dtheta2_plus")]
+
+    def steps(k0: int, k1: int) -> list[float]:
+        for k in range(k0, k1):
+            s.setInt32([vr["step_count"]], [k // 3])   # a "heel strike" every third step
+            s.setFloat64(ins, [-0.25 + 0.01 * k, 0.6, 0.7])
+            s.doStep(0.1 * k, 0.1)
+        return s.getFloat64([vr["dphi"], vr["dphi_raw"]]) + s.getInt32([vr["updates"]])
+
+    try:
+        s.setFloat64([vr[n] for n in GAINS], list(GAINS.values()))
+        s.enterInitializationMode(startTime=0.0)
+        s.exitInitializationMode()
+        steps(0, 4)
+        state = s.getFMUState()
+        blob = s.serializeFMUState(state)
+        s.freeFMUState(state)
+        want = steps(4, 10)
+        restored = s.deserializeFMUState(blob)
+        s.setFMUState(restored)
+        s.freeFMUState(restored)
+        assert steps(4, 10) == want and want[-1] == 4
+        bad = bytearray(blob)
+        bad[-3] ^= 0xFF
+        with pytest.raises(FMICallException):
+            s.deserializeFMUState(bytes(bad))
+        assert "corrupted" in log.last()
+    finally:
+        _close(s)
+
+
+def test_controller_calls_that_do_not_apply_return_error_with_a_message(controllers3):
+    log = Log()
+    s, vr = _slave(controllers3["pvpdw_law"], log)
+    try:
+        with pytest.raises(FMICallException):
+            s.enterEventMode()
+        assert "has no event mode" in log.last()
+        with pytest.raises(FMICallException):
+            s.setFloat64([vr["u1"]], [1.0])
+        assert "u1 is an output and cannot be set" in log.last()
+        s.enterInitializationMode(startTime=0.0)
+        s.exitInitializationMode()
+        with pytest.raises(FMICallException):
+            s.setFloat64([vr["phi"]], [0.02])
+        assert "can only be set before initialization ends" in log.last()
+    finally:
+        _close(s)

@@ -22,6 +22,13 @@ def cmd_build_fmu(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_cross_check(args: argparse.Namespace) -> int:
+    from pvpdw_cosim.export.crosscheck import write_cross_check
+    for folder in write_cross_check(Path(args.dir), stop_time=args.stop_time):
+        print(folder)
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """Build the FMU if needed, simulate the Table I gait, print the steps, plot."""
     from pvpdw_cosim.fmu.build import default_fmu_path, ensure_fmu
@@ -90,6 +97,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="FMI version of the FMU: 2 (default) or 3 (co-simulation with event mode and "
                         "early return, model exchange); see docs/fmu.md, FMI 3.0")
     p.set_defaults(func=cmd_build_fmu)
+
+    p = sub.add_parser(
+        "cross-check", help="write the FMI Cross-Check tree of the three FMUs (FMI 2.0 and 3.0)",
+        description="Write fmus/<2.0|3.0>/<cs|me>/<platform>/pvpdw-cosim/<version>/<Model>/ with "
+                    "<Model>.fmu, <Model>_ref.csv, <Model>_ref.opt (and the controllers' <Model>_in.csv) "
+                    "and README.md for the biped and both controllers; each FMU carries the same "
+                    "reference run as an FMI-LS-REF experiment under extra/. See docs/fmu.md.")
+    p.add_argument("dir", help="the folder to write the tree into (created if needed)")
+    p.add_argument("--stop-time", type=positive, default=10.0,
+                   help="end of the reference run in s (default 10: about 7 heel strikes)")
+    p.set_defaults(func=cmd_cross_check)
 
     p = sub.add_parser("demo", help="build the FMU if needed and simulate the Table I gait")
     p.add_argument("--time", type=positive, default=30.0, help="simulated time in s (default 30)")

@@ -21,7 +21,7 @@ import fmpy
 import numpy as np
 from fmpy.util import read_csv
 
-from pvpdw_cosim.errors import DataError
+from pvpdw_cosim.errors import DataError, InputError
 
 START_TIME = 0.0
 STOP_TIME = 10.0
@@ -63,9 +63,7 @@ def write_csv(path: Path, result: np.ndarray, names: list[str] | None = None) ->
     """
     names = ["time", *[n for n in (names or result.dtype.names) if n != "time"]]
     with open(path, "w", newline="\n") as f:
-        f.write(",".join(f'"{n}"' for n in names) + "\n")
-        for row in result:
-            f.write(",".join(_literal(row[n].item()) for n in names) + "\n")
+        f.write(_csv_text(result[names]))
 
 
 def write_opt(path: Path, opts: dict[str, float]) -> None:
@@ -129,3 +127,147 @@ def max_deviation(result: np.ndarray, reference: np.ndarray, names: list[str] | 
         diff = np.where(both_nan, 0.0, np.abs(a - b))
         out[name] = float(np.max(np.where(np.isnan(diff), np.inf, diff)))
     return out
+
+
+# ---------------------------------------------------------------- the FMI Cross-Check layout
+# fmus/<2.0|3.0>/<cs|me>/<platform>/<tool>/<version>/<Model>/ (github.com/modelica/fmi-cross-check),
+# the platform named as the cross-check names it for each FMI version
+TOOL = "pvpdw-cosim"
+PLATFORM = {"2.0": "linux64", "3.0": "x86_64-linux"}
+# at most 10 variables per reference (the cross-check's rule), chosen to show the gait
+REF_VARIABLES = {
+    "biped": ["thetaH", "x_hip", "y_hip", "E", "step_count", "t_impact_last", "alpha_last", "T_last",
+              "theta1_plus", "dtheta1_plus"],
+    "pvpdw_law": ["u1", "u2"],
+    "stepcontrol": ["dphi", "dphi_raw", "updates"],
+}
+# a controller's recorded input: the biped outputs of the Table I run it is fed (same names)
+INPUTS = {"pvpdw_law": ["thetaH"], "stepcontrol": ["step_count", "theta1_plus", "dtheta1_plus", "dtheta2_plus"]}
+KINDS = {"cs": "CoSimulation", "me": "ModelExchange"}
+LS_REF = "extra/org.fmi-standard.fmi-ls-ref"
+LS_REF_VERSION = "1.0.0-alpha.1"
+LS_REF_DESCRIPTION = "Layered Standard providing information on related files included in an FMU."
+
+
+def recorded_input(name: str, opts: dict[str, float]) -> np.ndarray | None:
+    """The input of controller `name` (None for the biped): the biped's outputs of the Table I
+    co-simulation run over the reference's communication points, `time` first."""
+    if name not in INPUTS:
+        return None
+    from pvpdw_cosim.fmu.build import ensure_fmu
+    biped = simulate(ensure_fmu(), opts, INPUTS[name])
+    return biped[["time", *INPUTS[name]]]
+
+
+def reference_run(fmu_path: Path, name: str, kind: str, opts: dict[str, float]) -> tuple[np.ndarray, np.ndarray | None]:
+    """(result, input) of the reference run of the FMU of `name` through fmpy."""
+    stimuli = recorded_input(name, opts)
+    result = fmpy.simulate_fmu(
+        str(fmu_path), fmi_type=KINDS[kind], start_time=opts["StartTime"], stop_time=opts["StopTime"],
+        output_interval=opts["StepSize"], relative_tolerance=opts["RelTol"], input=stimuli,
+        output=REF_VARIABLES[name], validate=False)
+    return result, stimuli
+
+
+def ls_ref_files(name: str, result: np.ndarray, stimuli: np.ndarray | None, opts: dict[str, float]) -> dict[str, str]:
+    """The FMI-LS-REF files (name in the FMU -> text) of the reference run: the manifest, one
+    experiment (an EXP file) and its reference (and stimuli) CSV."""
+    import xml.etree.ElementTree as ET
+    files: dict[str, str] = {}
+    ns = "http://fmi-standard.org/fmi-ls-manifest"
+    ET.register_namespace("fmi-ls", ns)
+    root = ET.Element("fmiReferences", {f"{{{ns}}}fmi-ls-name": "org.fmi-standard.fmi-ls-ref",
+                                        f"{{{ns}}}fmi-ls-version": LS_REF_VERSION,
+                                        f"{{{ns}}}fmi-ls-description": LS_REF_DESCRIPTION})
+    exps = ET.Element("Experiments")
+    exp = ET.SubElement(exps, "Experiment", name="table1", startTime=repr(opts["StartTime"]),
+                        stopTime=repr(opts["StopTime"]), stepSize=repr(opts["StepSize"]),
+                        tolerance=repr(opts["RelTol"]),
+                        description="Table I of Asano & Luo from the FMU's start values"
+                                    + (", fed the biped's outputs of that run" if stimuli is not None else ""))
+    if stimuli is not None:
+        ET.SubElement(exp, "Stimuli", source="table1_in.csv")
+        files["table1_in.csv"] = _csv_text(stimuli)
+    ET.SubElement(exp, "References", source="table1_ref.csv")
+    files["table1_ref.csv"] = _csv_text(result)
+    ET.SubElement(root, "Related", type="application/x-ma-ls-experiments", source="table1.exp",
+                  role="experiment/smoke-test", description="the Table I reference run")
+    for f in files:
+        ET.SubElement(root, "Related", type="text/csv", source=f,
+                      role="result" if f.endswith("_ref.csv") else "testcase",
+                      description="reference result" if f.endswith("_ref.csv") else "stimuli of the run")
+    for key, tree in (("table1.exp", exps), ("fmi-ls-manifest.xml", root)):
+        ET.indent(tree)
+        files[key] = '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(tree, encoding="unicode") + "\n"
+    return {f"{LS_REF}/{k}": v for k, v in files.items()}
+
+
+def _csv_text(result: np.ndarray) -> str:
+    """A structured array as cross-check CSV text: a header of quoted names, full precision."""
+    names = list(result.dtype.names)
+    rows = [",".join(f'"{n}"' for n in names)]
+    rows += [",".join(_literal(row[n].item()) for n in names) for row in result]
+    return "\n".join(rows) + "\n"
+
+
+def with_ls_ref(fmu_path: Path, out: Path, files: dict[str, str]) -> Path:
+    """Copy the FMU to `out` with the FMI-LS-REF `files` under extra/ (written whole)."""
+    import zipfile
+
+    from pvpdw_cosim.records import replacing
+    with zipfile.ZipFile(fmu_path) as src, replacing(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for item in src.infolist():
+            if not item.filename.startswith(LS_REF + "/"):
+                z.writestr(item, src.read(item.filename))
+        for member, text in files.items():
+            z.writestr(member, text)
+    return out
+
+
+def model_dir(root: Path, fmi_version: str, kind: str, identifier: str) -> Path:
+    """fmus/<2.0|3.0>/<cs|me>/<platform>/pvpdw-cosim/<version>/<Model>/ under `root`."""
+    from pvpdw_cosim import __version__
+    from pvpdw_cosim.fmu.platforms import host
+    return root / "fmus" / fmi_version / kind / host().folder(fmi_version) / TOOL / __version__ / identifier
+
+
+def write_cross_check(root: str | Path, stop_time: float = STOP_TIME) -> list[Path]:
+    """Write the FMI Cross-Check tree of all three FMUs (FMI 2.0 and 3.0; the biped for
+    co-simulation and model exchange, the controllers for co-simulation, fed the biped's
+    outputs of the same run); each FMU carries its reference run as FMI-LS-REF under extra/.
+    Returns the model folders."""
+    from pvpdw_cosim.fmu.build import FMI_VERSIONS, ensure_fmu
+    from pvpdw_cosim.systems.controllers import MODELS
+    if not (isinstance(stop_time, (int, float)) and math.isfinite(stop_time) and stop_time >= 10 * STEP_SIZE):
+        raise InputError(f"stop time {stop_time!r}: the reference run needs a finite stop time >= {10 * STEP_SIZE} s")
+    opts = {**default_opts(), "StopTime": float(stop_time)}
+    folders = []
+    for version in FMI_VERSIONS:
+        for name, model in MODELS.items():
+            fmu = ensure_fmu(model, version)
+            for kind in ("cs", "me") if model.model_exchange else ("cs",):
+                folder = model_dir(Path(root), version, kind, model.identifier)
+                folder.mkdir(parents=True, exist_ok=True)
+                result, stimuli = reference_run(fmu, name, kind, opts)
+                with_ls_ref(fmu, folder / f"{model.identifier}.fmu", ls_ref_files(name, result, stimuli, opts))
+                csv, opt = reference_paths(folder / f"{model.identifier}.fmu")
+                write_opt(opt, opts)
+                write_csv(csv, result, REF_VARIABLES[name])
+                if stimuli is not None:
+                    write_csv(folder / f"{model.identifier}_in.csv", stimuli)
+                (folder / "README.md").write_text(_readme(model, name, version, kind, opts, stimuli is not None))
+                folders.append(folder)
+    return folders
+
+
+def _readme(model, name: str, version: str, kind: str, opts: dict[str, float], fed: bool) -> str:
+    from pvpdw_cosim import __version__
+    fed_text = (f"The FMU is fed `{model.identifier}_in.csv`: the biped's {', '.join(INPUTS[name])} of "
+                "the same run (the biped FMU's co-simulation from its start values).\n\n") if fed else ""
+    return (f"# {model.identifier} (FMI {version}, {'co-simulation' if kind == 'cs' else 'model exchange'})\n\n"
+            f"{model.description}.\n\n"
+            f"Exported by pvpdw-cosim {__version__}. The reference `{model.identifier}_ref.csv` is the Table I run "
+            f"of Asano & Luo from the FMU's start values, {opts['StartTime']} to {opts['StopTime']} s, "
+            f"communication step {opts['StepSize']} s, relative tolerance {opts['RelTol']}, simulated with fmpy "
+            f"{fmpy.__version__}; its variables: {', '.join(REF_VARIABLES[name])}.\n\n{fed_text}"
+            f"The same run is inside the FMU as an FMI-LS-REF experiment ({LS_REF}/).\n")
