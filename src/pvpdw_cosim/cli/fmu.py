@@ -11,9 +11,11 @@ from pvpdw_cosim.cli.args import output_dir, positive
 
 def cmd_build_fmu(args: argparse.Namespace) -> int:
     from pvpdw_cosim.fmu.build import build_fmu
-    out = Path(args.out) if args.out else Path.cwd() / "pvpdw_biped.fmu"
+    from pvpdw_cosim.systems.controllers import MODELS
+    model = MODELS[args.model]
+    out = Path(args.out) if args.out else Path.cwd() / f"{model.identifier}.fmu"
     path = build_fmu(out, with_sources=args.with_sources, platforms=args.platforms,
-                     fmi_version=args.fmi_version)
+                     fmi_version=args.fmi_version, model=model)
     print(path)
     if args.reference:
         from pvpdw_cosim.export.crosscheck import write_reference
@@ -84,7 +86,10 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("build-fmu", help="build the FMU (co-simulation + model exchange)")
-    p.add_argument("--out", help="where to write the FMU (default ./pvpdw_biped.fmu)")
+    p.add_argument("--model", choices=("biped", "pvpdw_law", "stepcontrol"), default="biped",
+                   help="the biped (default) or one of the controller FMUs (co-simulation only)")
+    p.add_argument("--out", help="where to write the FMU (default ./<model identifier>.fmu, e.g. "
+                                 "./pvpdw_biped.fmu)")
     p.add_argument("--with-sources", action="store_true",
                    help="also put the C sources in sources/ (a source FMU)")
     p.add_argument("--reference", action="store_true",
@@ -94,8 +99,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "aarch64-linux, x86_64-windows, x86_64-darwin, aarch64-darwin (default: this "
                         "machine's only); see docs/fmu.md, Platforms")
     p.add_argument("--fmi-version", choices=("2", "3"), default="2",
-                   help="FMI version of the FMU: 2 (default) or 3 (co-simulation with event mode and "
-                        "early return, model exchange); see docs/fmu.md, FMI 3.0")
+                   help="FMI version of the FMU: 2 (default) or 3 (the biped: co-simulation with event "
+                        "mode and early return, model exchange; a controller: co-simulation); see "
+                        "docs/fmu.md, FMI 3.0")
     p.set_defaults(func=cmd_build_fmu)
 
     p = sub.add_parser(

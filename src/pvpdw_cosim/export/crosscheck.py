@@ -11,17 +11,31 @@ The format follows the rules of the FMI Cross-Check (github.com/modelica/fmi-cro
 fmpy from the FMU's start values (the Table I gait). Every value is finite: before the first
 heel strike (step_count = 0) the step outputs describe the start state (t_impact_last = the
 start time, alpha_last = alpha_prev_last = -theta1, `*_plus` = the start state, the others 0).
+
+`write_cross_check` writes the whole FMI Cross-Check tree of the three FMUs (`pvpdw
+cross-check DIR`): per FMU at most 10 chosen variables (REF_VARIABLES), the controllers fed the
+biped's outputs of the same run (`<model>_in.csv`), and the same run inside each FMU as an
+FMI-LS-REF experiment (github.com/modelica/fmi-ls-ref: extra/org.fmi-standard.fmi-ls-ref/
+with fmi-ls-manifest.xml, an EXP file and its CSVs).
 """
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ET
+import zipfile
 from pathlib import Path
 
 import fmpy
 import numpy as np
 from fmpy.util import read_csv
 
+from pvpdw_cosim import __version__
 from pvpdw_cosim.errors import DataError, InputError
+from pvpdw_cosim.fmu.build import FMI_VERSIONS, ensure_fmu
+from pvpdw_cosim.fmu.model import FMUModel
+from pvpdw_cosim.fmu.platforms import host
+from pvpdw_cosim.records import replacing
+from pvpdw_cosim.systems.controllers import MODELS
 
 START_TIME = 0.0
 STOP_TIME = 10.0
@@ -154,7 +168,6 @@ def recorded_input(name: str, opts: dict[str, float]) -> np.ndarray | None:
     co-simulation run over the reference's communication points, `time` first."""
     if name not in INPUTS:
         return None
-    from pvpdw_cosim.fmu.build import ensure_fmu
     biped = simulate(ensure_fmu(), opts, INPUTS[name])
     return biped[["time", *INPUTS[name]]]
 
@@ -166,13 +179,12 @@ def reference_run(fmu_path: Path, name: str, kind: str, opts: dict[str, float]) 
         str(fmu_path), fmi_type=KINDS[kind], start_time=opts["StartTime"], stop_time=opts["StopTime"],
         output_interval=opts["StepSize"], relative_tolerance=opts["RelTol"], input=stimuli,
         output=REF_VARIABLES[name], validate=False)
-    return result, stimuli
+    return result[["time", *REF_VARIABLES[name]]], stimuli   # (fmpy orders model exchange's by type)
 
 
 def ls_ref_files(name: str, result: np.ndarray, stimuli: np.ndarray | None, opts: dict[str, float]) -> dict[str, str]:
     """The FMI-LS-REF files (name in the FMU -> text) of the reference run: the manifest, one
     experiment (an EXP file) and its reference (and stimuli) CSV."""
-    import xml.etree.ElementTree as ET
     files: dict[str, str] = {}
     ns = "http://fmi-standard.org/fmi-ls-manifest"
     ET.register_namespace("fmi-ls", ns)
@@ -212,9 +224,6 @@ def _csv_text(result: np.ndarray) -> str:
 
 def with_ls_ref(fmu_path: Path, out: Path, files: dict[str, str]) -> Path:
     """Copy the FMU to `out` with the FMI-LS-REF `files` under extra/ (written whole)."""
-    import zipfile
-
-    from pvpdw_cosim.records import replacing
     with zipfile.ZipFile(fmu_path) as src, replacing(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         for item in src.infolist():
             if not item.filename.startswith(LS_REF + "/"):
@@ -226,8 +235,6 @@ def with_ls_ref(fmu_path: Path, out: Path, files: dict[str, str]) -> Path:
 
 def model_dir(root: Path, fmi_version: str, kind: str, identifier: str) -> Path:
     """fmus/<2.0|3.0>/<cs|me>/<platform>/pvpdw-cosim/<version>/<Model>/ under `root`."""
-    from pvpdw_cosim import __version__
-    from pvpdw_cosim.fmu.platforms import host
     return root / "fmus" / fmi_version / kind / host().folder(fmi_version) / TOOL / __version__ / identifier
 
 
@@ -236,8 +243,6 @@ def write_cross_check(root: str | Path, stop_time: float = STOP_TIME) -> list[Pa
     co-simulation and model exchange, the controllers for co-simulation, fed the biped's
     outputs of the same run); each FMU carries its reference run as FMI-LS-REF under extra/.
     Returns the model folders."""
-    from pvpdw_cosim.fmu.build import FMI_VERSIONS, ensure_fmu
-    from pvpdw_cosim.systems.controllers import MODELS
     if not (isinstance(stop_time, (int, float)) and math.isfinite(stop_time) and stop_time >= 10 * STEP_SIZE):
         raise InputError(f"stop time {stop_time!r}: the reference run needs a finite stop time >= {10 * STEP_SIZE} s")
     opts = {**default_opts(), "StopTime": float(stop_time)}
@@ -260,8 +265,7 @@ def write_cross_check(root: str | Path, stop_time: float = STOP_TIME) -> list[Pa
     return folders
 
 
-def _readme(model, name: str, version: str, kind: str, opts: dict[str, float], fed: bool) -> str:
-    from pvpdw_cosim import __version__
+def _readme(model: FMUModel, name: str, version: str, kind: str, opts: dict[str, float], fed: bool) -> str:
     fed_text = (f"The FMU is fed `{model.identifier}_in.csv`: the biped's {', '.join(INPUTS[name])} of "
                 "the same run (the biped FMU's co-simulation from its start values).\n\n") if fed else ""
     return (f"# {model.identifier} (FMI {version}, {'co-simulation' if kind == 'cs' else 'model exchange'})\n\n"
@@ -270,4 +274,10 @@ def _readme(model, name: str, version: str, kind: str, opts: dict[str, float], f
             f"of Asano & Luo from the FMU's start values, {opts['StartTime']} to {opts['StopTime']} s, "
             f"communication step {opts['StepSize']} s, relative tolerance {opts['RelTol']}, simulated with fmpy "
             f"{fmpy.__version__}; its variables: {', '.join(REF_VARIABLES[name])}.\n\n{fed_text}"
+            f"{ZERO_GAINS if name == 'stepcontrol' else ''}"
             f"The same run is inside the FMU as an FMI-LS-REF experiment ({LS_REF}/).\n")
+
+
+ZERO_GAINS = ("The controller's gains start at zero (the cross-check sets no parameters), so dphi is 0 "
+              "throughout; the run shows the trigger: `updates` counts the updates, one at the start and "
+              "one per heel strike.\n\n")

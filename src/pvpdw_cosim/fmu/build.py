@@ -170,6 +170,8 @@ def build_fmu(out: Path | None = None, with_sources: bool = False, work_dir: Pat
     fmi_version = fmi_version_of(fmi_version)
     if fmi_version == "3.0" and not model.layer3:
         raise InputError(f"{model.identifier}: the model has no FMI 3.0 layer")
+    if with_sources and model is not BIPED:
+        raise InputError(f"{model.identifier}: a source FMU (--with-sources) is built for the biped only")
     if fmi_version == "3.0" and with_sources:
         raise InputError("a source FMU (--with-sources) is built for FMI 2 only; the FMI 3.0 FMU "
                          "carries binaries")

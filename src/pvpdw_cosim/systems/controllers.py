@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pvpdw_cosim.fmu.build import ensure_fmu
+from pvpdw_cosim.fmu.build import FMI_VERSION, ensure_fmu
 from pvpdw_cosim.fmu.model import BIPED, FMUModel
 from pvpdw_cosim.model import controllers
 
@@ -38,6 +38,7 @@ STEP_CONTROL = FMUModel(
 MODELS = {"biped": BIPED, "pvpdw_law": PVPDW_LAW, "stepcontrol": STEP_CONTROL}
 
 
-def fmu_path(name: str) -> Path:
-    """The cached FMU of `name` (biped, pvpdw_law, stepcontrol), built on first use."""
-    return ensure_fmu(MODELS[name])
+def fmu_path(name: str, fmi_version: str | int = FMI_VERSION) -> Path:
+    """The cached FMU of `name` (biped, pvpdw_law, stepcontrol) for `fmi_version` (2 or 3),
+    built on first use."""
+    return ensure_fmu(MODELS[name], fmi_version)
