@@ -61,6 +61,7 @@ static void layer_log(Model *m, fmi3Status status, const char *category, const c
 #define CHECK_MODE(m, fn, allowed) check_state((m), (fn), (allowed))
 #define TYPE_OFFERED(t) ((t) == KIND_ME || (t) == KIND_CS)
 #define TYPES_OFFERED "model exchange and co-simulation"
+#define TERMINATE_FROM ST_RUNNING
 #include "fmi3_shared.inc"
 
 /* ------------------------------------------------------------------ instance */
@@ -147,21 +148,6 @@ fmi3Status fmi3EnterEventMode(fmi3Instance c) {
         return fmi3Error;
     }
     m->mode = ST_EVENT;
-    return fmi3OK;
-}
-
-fmi3Status fmi3Terminate(fmi3Instance c) {
-    Model *m = (Model *)c;
-    if (!CHECK(m, "fmi3Terminate", ST_RUNNING)) return fmi3Error;
-    m->mode = ST_TERMINATED;
-    return fmi3OK;
-}
-
-fmi3Status fmi3Reset(fmi3Instance c) {
-    Model *m = (Model *)c;
-    if (!m) return fmi3Error;
-    set_defaults(m);
-    m->mode = ST_INSTANTIATED;
     return fmi3OK;
 }
 
@@ -462,16 +448,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 tc, fmi3Float64 h, fmi3Boolean
     (void)noSetPrior;
     if (!CHECK(m, "fmi3DoStep", ST_STEP_DONE)) return fmi3Error;
     if (m->type != KIND_CS) return FAIL(m, "fmi3DoStep: instance is not a co-simulation instance");
-    if (!eventHandlingNeeded || !terminate || !earlyReturn || !lastSuccessfulTime)
-        return FAIL(m, "fmi3DoStep: null pointer");
-    if (!isfinite(h) || !(h > 0))
-        return FAIL(m, "fmi3DoStep: communicationStepSize = %g must be a finite number > 0", h);
-    if (!isfinite(tc)) return FAIL(m, "fmi3DoStep: currentCommunicationPoint = %g is not finite", tc);
-    if (fabs(tc - m->time) > 1e-9 * fmax(1.0, fabs(m->time)))
-        return FAIL(m, "fmi3DoStep: currentCommunicationPoint %.17g differs from the FMU's time %.17g", tc, m->time);
-    *eventHandlingNeeded = fmi3False;
-    *terminate = fmi3False;
-    *earlyReturn = fmi3False;
+    if (!dostep_args_ok(m, tc, h, eventHandlingNeeded, terminate, earlyReturn, lastSuccessfulTime)) return fmi3Error;
     status = cs_advance(m, m->time + h, m->cb.early_return_allowed ? &stopped : NULL);
     if (status == fmi3OK && stopped) {
         *earlyReturn = fmi3True;

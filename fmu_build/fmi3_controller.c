@@ -52,6 +52,7 @@ static void layer_log(Ctrl *m, fmi3Status status, const char *category, const ch
 #define CHECK_MODE(m, fn, allowed) check_mode((m), (fn), (allowed))
 #define TYPE_OFFERED(t) ((t) == KIND_CS)
 #define TYPES_OFFERED "co-simulation only"
+#define TERMINATE_FROM ST_STEP_DONE
 #include "fmi3_shared.inc"
 
 /* ------------------------------------------------------------------ instance */
@@ -129,20 +130,6 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
     return fmi3OK;
 }
 
-fmi3Status fmi3Terminate(fmi3Instance c) {
-    Ctrl *m = (Ctrl *)c;
-    if (!check_mode(m, "fmi3Terminate", ST_STEP_DONE)) return fmi3Error;
-    m->mode = ST_TERMINATED;
-    return fmi3OK;
-}
-
-fmi3Status fmi3Reset(fmi3Instance c) {
-    Ctrl *m = (Ctrl *)c;
-    if (!m) return fmi3Error;
-    set_defaults(m);
-    m->mode = ST_INSTANTIATED;
-    return fmi3OK;
-}
 
 /* ------------------------------------------------------------------ getters and setters */
 enum { T_FLOAT64, T_INT32, T_BOOLEAN, T_NONE };
@@ -253,15 +240,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 tc, fmi3Float64 h, fmi3Boolean
     Ctrl *m = (Ctrl *)c;
     (void)noSetPrior;
     if (!check_mode(m, "fmi3DoStep", ST_STEP_DONE)) return fmi3Error;
-    if (!eventHandlingNeeded || !terminate || !earlyReturn || !lastSuccessfulTime)
-        return FAIL(m, "fmi3DoStep: null pointer");
-    if (!isfinite(tc) || !isfinite(h) || !(h > 0))
-        return FAIL(m, "fmi3DoStep: communication step from %g with size %g is not a finite forward step", tc, h);
-    if (fabs(tc - m->time) > 1e-9 * fmax(1.0, fabs(m->time)))
-        return FAIL(m, "fmi3DoStep: currentCommunicationPoint %.17g differs from the FMU's time %.17g", tc, m->time);
-    *eventHandlingNeeded = fmi3False;
-    *terminate = fmi3False;
-    *earlyReturn = fmi3False;
+    if (!dostep_args_ok(m, tc, h, eventHandlingNeeded, terminate, earlyReturn, lastSuccessfulTime)) return fmi3Error;
     if (triggered(m) && update(m)) return fmi3Error;
     m->time += h;
     *lastSuccessfulTime = m->time;

@@ -8,6 +8,8 @@
  * The including layer defines before it what fmu_state.inc needs (INSTANCE, LAYER_TYPE,
  * STATE_BYTES, SERIAL_MAGIC, GLUE_*, CHECK_MODE, FAIL, ST_ANY, TYPE_OFFERED) and
  *   TYPES_OFFERED                 the interface types it offers, in words
+ *   TERMINATE_FROM                the modes fmi3Terminate is allowed in
+ *   set_defaults(m), the instance fields time and mode, the modes ST_INSTANTIATED, ST_TERMINATED
  *   logmsg, LOG_ERROR, CAT_NAMES  its logger and log categories
  */
 /* ------------------------------------------------------------------ FMU state */
@@ -178,3 +180,41 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance c, fmi3ValueReference clock, 
                         "the FMU offers no scheduled execution (no model partitions)");
 }
 
+
+/* ------------------------------------------------------------------ alike in both layers */
+fmi3Status fmi3Terminate(fmi3Instance c) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!CHECK_MODE(m, "fmi3Terminate", TERMINATE_FROM)) return fmi3Error;
+    m->mode = ST_TERMINATED;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Reset(fmi3Instance c) {
+    INSTANCE *m = (INSTANCE *)c;
+    if (!m) return fmi3Error;
+    set_defaults(m);
+    m->mode = ST_INSTANTIATED;
+    return fmi3OK;
+}
+
+/* fmi3DoStep's arguments: 1 if the step may go on (the flags then cleared), else 0 (logged). */
+static int dostep_args_ok(INSTANCE *m, fmi3Float64 tc, fmi3Float64 h, fmi3Boolean *eventHandlingNeeded,
+                          fmi3Boolean *terminate, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    const char *fn = "fmi3DoStep";
+    if (!eventHandlingNeeded || !terminate || !earlyReturn || !lastSuccessfulTime)
+        logmsg(m, fmi3Error, LOG_ERROR, "%s: null pointer", fn);
+    else if (!isfinite(h) || !(h > 0))
+        logmsg(m, fmi3Error, LOG_ERROR, "%s: communicationStepSize = %g must be a finite number > 0", fn, h);
+    else if (!isfinite(tc))
+        logmsg(m, fmi3Error, LOG_ERROR, "%s: currentCommunicationPoint = %g is not finite", fn, tc);
+    else if (fabs(tc - m->time) > 1e-9 * fmax(1.0, fabs(m->time)))
+        logmsg(m, fmi3Error, LOG_ERROR, "%s: currentCommunicationPoint %.17g differs from the FMU's time %.17g",
+               fn, tc, m->time);
+    else {
+        *eventHandlingNeeded = fmi3False;
+        *terminate = fmi3False;
+        *earlyReturn = fmi3False;
+        return 1;
+    }
+    return 0;
+}

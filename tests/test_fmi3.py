@@ -173,31 +173,37 @@ def test_fmu_state_round_trips_through_serialization(fmu3):
         s.exitInitializationMode()
         for k in range(10):
             s.doStep(0.1 * k, 0.1)
-        state = s.getFMUState()
-        blob = s.serializeFMUState(state)
-        s.freeFMUState(state)
-        t = 1.0
-        while t < T_END - 1e-9:   # the uninterrupted run, across the second heel strike
-            s.doStep(t, 0.1)
-            t += 0.1
-        want = s.getFloat64(probe) + [s.getInt32([vr["step_count"]])[0]]
-        restored = s.deserializeFMUState(blob)
-        s.setFMUState(restored)
-        s.freeFMUState(restored)
-        assert s.getInt32([vr["step_count"]])[0] == 0
-        t = 1.0
-        while t < T_END - 1e-9:
-            s.doStep(t, 0.1)
-            t += 0.1
-        assert s.getFloat64(probe) + [s.getInt32([vr["step_count"]])[0]] == want
-        assert want[-1] == 2
-        bad = bytearray(blob)
-        bad[-3] ^= 0xFF
-        with pytest.raises(FMICallException):
-            s.deserializeFMUState(bytes(bad))
-        assert "corrupted" in log.last()
+
+        def rest() -> list:
+            assert s.getInt32([vr["step_count"]])[0] == 0
+            t = 1.0
+            while t < T_END - 1e-9:   # across the second heel strike
+                s.doStep(t, 0.1)
+                t += 0.1
+            return s.getFloat64(probe) + [s.getInt32([vr["step_count"]])[0]]
+
+        assert _round_trip(s, log, rest)[-1] == 2
     finally:
         _close(s)
+
+
+def _round_trip(s, log: Log, rest) -> list:
+    """Serialize the state, run `rest()`, restore the deserialized state and run it again: the
+    same result. Changed bytes are refused with a message. Returns the result."""
+    state = s.getFMUState()
+    blob = s.serializeFMUState(state)
+    s.freeFMUState(state)
+    want = rest()   # the uninterrupted run
+    restored = s.deserializeFMUState(blob)
+    s.setFMUState(restored)
+    s.freeFMUState(restored)
+    assert rest() == want
+    bad = bytearray(blob)
+    bad[-3] ^= 0xFF
+    with pytest.raises(FMICallException):
+        s.deserializeFMUState(bytes(bad))
+    assert "corrupted" in log.last()
+    return want
 
 
 def test_directional_and_adjoint_derivatives_match_finite_differences(fmu3):
@@ -370,19 +376,7 @@ def test_controller_state_round_trips_through_serialization(controllers3):
         s.enterInitializationMode(startTime=0.0)
         s.exitInitializationMode()
         steps(0, 4)
-        state = s.getFMUState()
-        blob = s.serializeFMUState(state)
-        s.freeFMUState(state)
-        want = steps(4, 10)
-        restored = s.deserializeFMUState(blob)
-        s.setFMUState(restored)
-        s.freeFMUState(restored)
-        assert steps(4, 10) == want and want[-1] == 4
-        bad = bytearray(blob)
-        bad[-3] ^= 0xFF
-        with pytest.raises(FMICallException):
-            s.deserializeFMUState(bytes(bad))
-        assert "corrupted" in log.last()
+        assert _round_trip(s, log, lambda: steps(4, 10))[-1] == 4
     finally:
         _close(s)
 
