@@ -95,3 +95,18 @@ def test_reference_csv_changes_when_the_model_does(reference, tmp_path):
                               output=["x_hip"], validate=False)
     dev = crosscheck.max_deviation(other, ref, ["x_hip"])
     assert dev["x_hip"] > 1e-3 and math.isfinite(dev["x_hip"])
+
+
+def test_the_fmu_carries_the_reference_run_as_fmi_ls_ref(reference):
+    """`--reference` also puts the run into the FMU (FMI-LS-REF): the chosen variables of the
+    same run, to the last digit of the CSV next to it."""
+    import zipfile
+    with zipfile.ZipFile(reference) as z:
+        names = z.namelist()
+        assert "extra/org.fmi-standard.fmi-ls-ref/fmi-ls-manifest.xml" in names
+        inside = z.read("extra/org.fmi-standard.fmi-ls-ref/table1_ref.csv").decode().splitlines()
+    beside = crosscheck.read_reference(crosscheck.reference_paths(reference)[0])
+    header = [h.strip('"') for h in inside[0].split(",")]
+    assert header == ["time", *crosscheck.REF_VARIABLES["biped"]] and len(inside) == len(beside) + 1
+    last = dict(zip(header, map(float, inside[-1].split(",")), strict=True))
+    assert all(last[n] == beside[n][-1] for n in header)

@@ -18,7 +18,8 @@ def cmd_build_fmu(args: argparse.Namespace) -> int:
                      fmi_version=args.fmi_version, model=model)
     print(path)
     if args.reference:
-        from pvpdw_cosim.export.crosscheck import write_reference
+        from pvpdw_cosim.export.crosscheck import embed_reference, write_reference
+        embed_reference(path, args.model)   # the run inside the FMU too: FMI-LS-REF under extra/
         for f in write_reference(path):
             print(f)
     return 0
@@ -93,7 +94,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--with-sources", action="store_true",
                    help="also put the C sources in sources/ (a source FMU)")
     p.add_argument("--reference", action="store_true",
-                   help="also write <model>_ref.csv and <model>_ref.opt next to the FMU")
+                   help="also write <model>_ref.csv and <model>_ref.opt next to the FMU, and put the "
+                        "reference run into the FMU (FMI-LS-REF, under extra/)")
     p.add_argument("--platforms", metavar="all|LIST",
                    help="binaries for these platforms: all, or a comma-separated list of x86_64-linux, "
                         "aarch64-linux, x86_64-windows, x86_64-darwin, aarch64-darwin (default: this "

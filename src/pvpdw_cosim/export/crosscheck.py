@@ -223,14 +223,26 @@ def _csv_text(result: np.ndarray) -> str:
 
 
 def with_ls_ref(fmu_path: Path, out: Path, files: dict[str, str]) -> Path:
-    """Copy the FMU to `out` with the FMI-LS-REF `files` under extra/ (written whole)."""
-    with zipfile.ZipFile(fmu_path) as src, replacing(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        for item in src.infolist():
-            if not item.filename.startswith(LS_REF + "/"):
-                z.writestr(item, src.read(item.filename))
+    """Write the FMU to `out` (which may be `fmu_path`) with the FMI-LS-REF `files` under
+    extra/ (replacing any earlier ones; written whole)."""
+    with zipfile.ZipFile(fmu_path) as src:
+        members = [(item, src.read(item.filename)) for item in src.infolist()
+                   if not item.filename.startswith(LS_REF + "/")]
+    with replacing(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for item, data in members:
+            z.writestr(item, data)
         for member, text in files.items():
             z.writestr(member, text)
     return out
+
+
+def embed_reference(fmu_path: str | Path, name: str, opts: dict[str, float] | None = None) -> Path:
+    """Put the Table I reference run of the FMU of `name` (biped, pvpdw_law, stepcontrol)
+    into the FMU itself, as FMI-LS-REF under extra/."""
+    fmu_path = Path(fmu_path)
+    opts = opts or default_opts()
+    result, stimuli = reference_run(fmu_path, name, "cs", opts)
+    return with_ls_ref(fmu_path, fmu_path, ls_ref_files(name, result, stimuli, opts))
 
 
 def model_dir(root: Path, fmi_version: str, kind: str, identifier: str) -> Path:
