@@ -398,3 +398,30 @@ def test_controller_calls_that_do_not_apply_return_error_with_a_message(controll
         assert "can only be set before initialization ends" in log.last()
     finally:
         _close(s)
+
+
+def test_the_fmi3_c_driver_walks_the_binary_as_fmpy_does(fmu3, controllers3, tmp_path):
+    """fmu_build/fmi3_driver.c (the FMI 3.0 driver for binaries of other platforms under qemu or
+    wine) run natively: the heel-strike times fmpy gives, to the last bit; a controller steps."""
+    from importlib import resources
+    exe = tmp_path / "fmi3_driver"
+    subprocess.run(["cc", "-O2", "-std=c99", "-Wall", "-Werror", "-I", str(Path(fmpy.__file__).parent / "c-code"),
+                    str(resources.files("pvpdw_cosim.fmu_build") / "fmi3_driver.c"), "-o", str(exe), "-ldl"],
+                   check=True)
+    for fmu in (fmu3, controllers3["pvpdw_law"]):
+        md = fmpy.read_model_description(str(fmu))
+        member = f"binaries/x86_64-linux/{md.coSimulation.modelIdentifier}.so"
+        lib = tmp_path / Path(member).name
+        lib.write_bytes(zipfile.ZipFile(fmu).read(member))
+        vr = _vrs(md)
+        biped = fmu == fmu3
+        args = [str(vr["step_count"]), str(vr["t_impact_last"]), "2"] if biped else []
+        out = subprocess.run([str(exe), str(lib), md.guid, *args], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stdout + out.stderr
+        lines = out.stdout.splitlines()
+        assert lines[0] == "platform fmi3 3.0"
+        if biped:
+            r = fmpy.simulate_fmu(str(fmu), stop_time=T_END, output_interval=0.05, output=OUT)
+            assert [float(x.split()[2]) for x in lines[1:]] == _strikes(r).tolist()
+        else:
+            assert lines[1:] == ["stepped 10"]
