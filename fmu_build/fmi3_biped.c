@@ -69,30 +69,11 @@ static fmi3Instance instantiate(fmi3String name, fmi3String token, fmi3Boolean l
                                 fmi3InstanceEnvironment env, fmi3LogMessageCallback log,
                                 Fmi3Kind kind, int event_mode_used, int early_return_allowed,
                                 const char *fn) {
-    Model *m;
-    if (!token || strcmp(token, MODEL_GUID) != 0) {
-        if (log) {
-            char buf[256];
-            snprintf(buf, sizeof buf, "%s: instantiationToken %s does not match this binary's %s", fn,
-                     token ? token : "(null)", MODEL_GUID);
-            log(env, fmi3Error, "logStatusError", buf);
-        }
-        return NULL;
+    Model *m = new_instance(name, token, loggingOn, env, log, kind, fn);
+    if (m) {
+        m->cb.event_mode_used = event_mode_used;
+        m->cb.early_return_allowed = early_return_allowed;
     }
-    m = (Model *)calloc(1, sizeof(Model));
-    if (!m) {
-        if (log) log(env, fmi3Error, "logStatusError", "out of memory");
-        return NULL;
-    }
-    m->cb.env = env;
-    m->cb.log = log;
-    m->cb.event_mode_used = event_mode_used;
-    m->cb.early_return_allowed = early_return_allowed;
-    snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : MODEL_IDENTIFIER_STR);
-    m->type = kind;
-    m->logging_on = loggingOn ? 1 : 0;
-    set_defaults(m);
-    m->mode = ST_INSTANTIATED;
     return m;
 }
 
@@ -111,8 +92,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
                                          fmi3IntermediateUpdateCallback update) {
     (void)resources; (void)visible; (void)required; (void)update;
     if (nRequired > 0) {
-        if (log) log(env, fmi3Error, "logStatusError", "fmi3InstantiateCoSimulation: the FMU has no "
-                     "intermediate variables (providesIntermediateUpdate is false)");
+        log_refusal(env, log, "fmi3InstantiateCoSimulation: the FMU has no intermediate variables "
+                    "(providesIntermediateUpdate is false)");
         return NULL;
     }
     return instantiate(name, token, loggingOn, env, log, KIND_CS, eventModeUsed ? 1 : 0,

@@ -56,15 +56,11 @@ static void layer_log(Ctrl *m, fmi3Status status, const char *category, const ch
 #include "fmi3_shared.inc"
 
 /* ------------------------------------------------------------------ instance */
-static void refuse(fmi3InstanceEnvironment env, fmi3LogMessageCallback log, const char *text) {
-    if (log) log(env, fmi3Error, "logStatusError", text);
-}
-
 fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String resources,
                                           fmi3Boolean visible, fmi3Boolean loggingOn,
                                           fmi3InstanceEnvironment env, fmi3LogMessageCallback log) {
     (void)name; (void)token; (void)resources; (void)visible; (void)loggingOn;
-    refuse(env, log, "fmi3InstantiateModelExchange: " MODEL_IDENTIFIER_STR " offers co-simulation only");
+    log_refusal(env, log, "fmi3InstantiateModelExchange: " MODEL_IDENTIFIER_STR " offers co-simulation only");
     return NULL;
 }
 
@@ -74,39 +70,19 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
                                          const fmi3ValueReference required[], size_t nRequired,
                                          fmi3InstanceEnvironment env, fmi3LogMessageCallback log,
                                          fmi3IntermediateUpdateCallback update) {
-    Ctrl *m;
-    char buf[256];
     (void)resources; (void)visible; (void)required; (void)update;
     (void)earlyReturnAllowed;   /* a step never ends early: allowed or not, nothing changes */
-    if (!token || strcmp(token, MODEL_GUID) != 0) {
-        snprintf(buf, sizeof buf, "fmi3InstantiateCoSimulation: instantiationToken %s does not match this "
-                 "binary's %s", token ? token : "(null)", MODEL_GUID);
-        refuse(env, log, buf);
-        return NULL;
-    }
     if (eventModeUsed) {
-        refuse(env, log, "fmi3InstantiateCoSimulation: eventModeUsed = true, but " MODEL_IDENTIFIER_STR
-               " has no event mode (hasEventMode is false)");
+        log_refusal(env, log, "fmi3InstantiateCoSimulation: eventModeUsed = true, but " MODEL_IDENTIFIER_STR
+                    " has no event mode (hasEventMode is false)");
         return NULL;
     }
     if (nRequired > 0) {
-        refuse(env, log, "fmi3InstantiateCoSimulation: the FMU has no intermediate variables "
-               "(providesIntermediateUpdate is false)");
+        log_refusal(env, log, "fmi3InstantiateCoSimulation: the FMU has no intermediate variables "
+                    "(providesIntermediateUpdate is false)");
         return NULL;
     }
-    m = (Ctrl *)calloc(1, sizeof(Ctrl));
-    if (!m) {
-        refuse(env, log, "fmi3InstantiateCoSimulation: out of memory");
-        return NULL;
-    }
-    m->cb.env = env;
-    m->cb.log = log;
-    snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : MODEL_IDENTIFIER_STR);
-    m->type = KIND_CS;
-    m->logging_on = loggingOn ? 1 : 0;
-    set_defaults(m);
-    m->mode = ST_INSTANTIATED;
-    return m;
+    return new_instance(name, token, loggingOn, env, log, KIND_CS, "fmi3InstantiateCoSimulation");
 }
 
 fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean tolDefined, fmi3Float64 tol,

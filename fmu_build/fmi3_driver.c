@@ -1,13 +1,13 @@
 /*
- * fmi3_driver.c: platform_driver.c for FMI 3.0. Load an FMU's binary at run time (dlopen, or
- * LoadLibrary on Windows), walk it in co-simulation and print each heel-strike time, for
- * checking the FMI 3.0 binaries of other platforms under an emulator (qemu-user, wine)
- * against the host's.
+ * fmi3_driver.c: platform_driver.c for FMI 3.0 (both over driver_common.inc). Load an FMU's
+ * binary at run time (dlopen, or LoadLibrary on Windows), walk it in co-simulation and print
+ * each heel-strike time, for checking the FMI 3.0 binaries of other platforms under an
+ * emulator (qemu-user, wine) against the host's.
  *
- *     fmi3_driver LIBRARY TOKEN VR_STEP_COUNT VR_T_IMPACT N_STEPS [H]
- *     fmi3_driver LIBRARY TOKEN          (any FMU: 10 steps of 0.01 s, prints "stepped 10")
+ *     fmi3_driver LIBRARY GUID VR_STEP_COUNT VR_T_IMPACT N_STEPS [H]
+ *     fmi3_driver LIBRARY GUID           (any FMU: 10 steps of 0.01 s, prints "stepped 10")
  *
- * TOKEN (instantiationToken) and the value references of step_count (Int32) and
+ * GUID (the instantiationToken) and the value references of step_count (Int32) and
  * t_impact_last (Float64) come from the FMU's modelDescription.xml. It prints
  *
  *     platform fmi3 <fmi3GetVersion()>
@@ -23,37 +23,13 @@
 
 #include "fmi3Functions.h"
 
-#ifdef _WIN32
-#include <windows.h>
-typedef HMODULE library_t;
-static library_t open_library(const char *path) { return LoadLibraryA(path); }
-static void *symbol(library_t lib, const char *name) { return (void *)GetProcAddress(lib, name); }
-#else
-#include <dlfcn.h>
-typedef void *library_t;
-static library_t open_library(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
-static void *symbol(library_t lib, const char *name) { return dlsym(lib, name); }
-#endif
+#define DRIVER_WARNING fmi3Warning
+#include "driver_common.inc"
 
 static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
     (void)env;
     fprintf(stderr, "[driver] status %d %s: %s\n", (int)status, category ? category : "", message ? message : "");
 }
-
-#define LOAD(name)                                                          \
-    name##TYPE *name = (name##TYPE *)symbol(lib, #name);                    \
-    if (!name) {                                                            \
-        fprintf(stderr, "%s: no function %s\n", argv[1], #name);            \
-        return 2;                                                           \
-    }
-
-#define CHECK(call)                                                         \
-    do {                                                                    \
-        if ((call) > fmi3Warning) {                                         \
-            fprintf(stderr, "%s failed\n", #call);                          \
-            return 2;                                                       \
-        }                                                                   \
-    } while (0)
 
 int main(int argc, char **argv) {
     library_t lib;
@@ -64,23 +40,14 @@ int main(int argc, char **argv) {
     fmi3Boolean event, stop, early;
     int n_steps;
 
-    if (argc != 3 && argc < 6) {
-        fprintf(stderr, "usage: %s LIBRARY TOKEN VR_STEP_COUNT VR_T_IMPACT N_STEPS [H]\n", argv[0]);
-        return 2;
-    }
-    vr_count = argc > 3 ? (fmi3ValueReference)strtoul(argv[3], NULL, 10) : 0;
-    vr_t = argc > 4 ? (fmi3ValueReference)strtoul(argv[4], NULL, 10) : 0;
-    n_steps = argc > 5 ? atoi(argv[5]) : 10;
-    h = argc > 6 ? atof(argv[6]) : argc == 3 ? 0.01 : 0.05;
-    if (n_steps < 1 || !(h > 0)) {
-        fprintf(stderr, "N_STEPS must be >= 1 and H > 0\n");
-        return 2;
-    }
-    lib = open_library(argv[1]);
-    if (!lib) {
-        fprintf(stderr, "cannot load %s\n", argv[1]);
-        return 2;
-    }
+    DriverArgs a;
+    int bad = driver_args(argc, argv, &a);
+    if (bad) return bad;
+    lib = a.lib;
+    vr_count = (fmi3ValueReference)a.vr_count;
+    vr_t = (fmi3ValueReference)a.vr_t;
+    n_steps = a.n_steps;
+    h = a.h;
     {
         LOAD(fmi3GetVersion)
         LOAD(fmi3InstantiateCoSimulation)

@@ -42,7 +42,40 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte bytes[], size_
     return state_deserialize((INSTANCE *)c, "fmi3DeserializeFMUState", bytes, size, state);
 }
 
+/* ------------------------------------------------------------------ instance */
 const char *fmi3GetVersion(void) { return fmi3Version; }
+
+/* An instance cannot be made: tell the importer's logger (there is no instance to log through). */
+static void log_refusal(fmi3InstanceEnvironment env, fmi3LogMessageCallback log, const char *text) {
+    if (log) log(env, fmi3Error, "logStatusError", text);
+}
+
+/* A new instance of interface type `kind` in its start state, or NULL (the reason logged). */
+static INSTANCE *new_instance(fmi3String name, fmi3String token, fmi3Boolean loggingOn,
+                              fmi3InstanceEnvironment env, fmi3LogMessageCallback log, int kind,
+                              const char *fn) {
+    INSTANCE *m;
+    char buf[256];
+    if (!token || strcmp(token, MODEL_GUID) != 0) {
+        snprintf(buf, sizeof buf, "%s: instantiationToken %s does not match this binary's %s", fn,
+                 token ? token : "(null)", MODEL_GUID);
+        log_refusal(env, log, buf);
+        return NULL;
+    }
+    m = (INSTANCE *)calloc(1, sizeof(INSTANCE));
+    if (!m) {
+        log_refusal(env, log, "out of memory");
+        return NULL;
+    }
+    m->cb.env = env;
+    m->cb.log = log;
+    snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : MODEL_IDENTIFIER_STR);
+    m->type = kind;
+    m->logging_on = loggingOn ? 1 : 0;
+    set_defaults(m);
+    m->mode = ST_INSTANTIATED;
+    return m;
+}
 
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token, fmi3String resources,
@@ -53,8 +86,8 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String name, fmi3String token
                                                fmi3UnlockPreemptionCallback unlock) {
     (void)name; (void)token; (void)resources; (void)visible; (void)loggingOn;
     (void)clockUpdate; (void)lock; (void)unlock;
-    if (log) log(env, fmi3Error, "logStatusError", "fmi3InstantiateScheduledExecution: " MODEL_IDENTIFIER_STR
-                 " offers " TYPES_OFFERED ", not scheduled execution");
+    log_refusal(env, log, "fmi3InstantiateScheduledExecution: " MODEL_IDENTIFIER_STR
+                " offers " TYPES_OFFERED ", not scheduled execution");
     return NULL;
 }
 

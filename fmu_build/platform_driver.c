@@ -22,17 +22,8 @@
 
 #include "fmi2Functions.h"
 
-#ifdef _WIN32
-#include <windows.h>
-typedef HMODULE library_t;
-static library_t open_library(const char *path) { return LoadLibraryA(path); }
-static void *symbol(library_t lib, const char *name) { return (void *)GetProcAddress(lib, name); }
-#else
-#include <dlfcn.h>
-typedef void *library_t;
-static library_t open_library(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
-static void *symbol(library_t lib, const char *name) { return dlsym(lib, name); }
-#endif
+#define DRIVER_WARNING fmi2Warning
+#include "driver_common.inc"
 
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
@@ -46,21 +37,6 @@ static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status
     fputc('\n', stderr);
 }
 
-#define LOAD(name)                                                          \
-    name##TYPE *name = (name##TYPE *)symbol(lib, #name);                    \
-    if (!name) {                                                            \
-        fprintf(stderr, "%s: no function %s\n", argv[1], #name);            \
-        return 2;                                                           \
-    }
-
-#define CHECK(call)                                                         \
-    do {                                                                    \
-        if ((call) > fmi2Warning) {                                         \
-            fprintf(stderr, "%s failed\n", #call);                          \
-            return 2;                                                       \
-        }                                                                   \
-    } while (0)
-
 int main(int argc, char **argv) {
     library_t lib;
     fmi2Component c;
@@ -70,23 +46,14 @@ int main(int argc, char **argv) {
     fmi2Real t = 0.0, h, t_impact;
     int n_steps;
 
-    if (argc != 3 && argc < 6) {
-        fprintf(stderr, "usage: %s LIBRARY GUID VR_STEP_COUNT VR_T_IMPACT N_STEPS [H]\n", argv[0]);
-        return 2;
-    }
-    vr_count = argc > 3 ? (fmi2ValueReference)strtoul(argv[3], NULL, 10) : 0;
-    vr_t = argc > 4 ? (fmi2ValueReference)strtoul(argv[4], NULL, 10) : 0;
-    n_steps = argc > 5 ? atoi(argv[5]) : 10;
-    h = argc > 6 ? atof(argv[6]) : argc == 3 ? 0.01 : 0.05;
-    if (n_steps < 1 || !(h > 0)) {
-        fprintf(stderr, "N_STEPS must be >= 1 and H > 0\n");
-        return 2;
-    }
-    lib = open_library(argv[1]);
-    if (!lib) {
-        fprintf(stderr, "cannot load %s\n", argv[1]);
-        return 2;
-    }
+    DriverArgs a;
+    int bad = driver_args(argc, argv, &a);
+    if (bad) return bad;
+    lib = a.lib;
+    vr_count = (fmi2ValueReference)a.vr_count;
+    vr_t = (fmi2ValueReference)a.vr_t;
+    n_steps = a.n_steps;
+    h = a.h;
     {
         LOAD(fmi2GetTypesPlatform)
         LOAD(fmi2GetVersion)
