@@ -76,14 +76,17 @@ def write_csv(path: Path, result: np.ndarray, names: list[str] | None = None) ->
     Columns: time, then `names` (default: the result's fields) in that order.
     """
     names = ["time", *[n for n in (names or result.dtype.names) if n != "time"]]
-    with open(path, "w", newline="\n") as f:
-        f.write(_csv_text(result[names]))
+    _write_text(path, _csv_text(result[names]))
 
 
 def write_opt(path: Path, opts: dict[str, float]) -> None:
-    with open(path, "w", newline="\n") as f:
-        for key in ("StartTime", "StopTime", "StepSize", "RelTol"):
-            f.write(f"{key},{opts[key]!r}\n")
+    _write_text(path, "".join(f"{key},{opts[key]!r}\n" for key in ("StartTime", "StopTime", "StepSize", "RelTol")))
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write `text` with Unix newlines, whole or not at all (records.replacing)."""
+    with replacing(path) as tmp, open(tmp, "w", newline="\n") as f:
+        f.write(text)
 
 
 def default_opts() -> dict[str, float]:
@@ -272,7 +275,7 @@ def write_cross_check(root: str | Path, stop_time: float = STOP_TIME) -> list[Pa
                 write_csv(csv, result, REF_VARIABLES[name])
                 if stimuli is not None:
                     write_csv(folder / f"{model.identifier}_in.csv", stimuli)
-                (folder / "README.md").write_text(_readme(model, name, version, kind, opts, stimuli is not None))
+                _write_text(folder / "README.md", _readme(model, name, version, kind, opts, stimuli is not None))
                 folders.append(folder)
     return folders
 
