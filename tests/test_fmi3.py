@@ -278,11 +278,12 @@ def test_bad_calls_return_error_with_a_message(fmu3):
     assert all(status == fmpy.fmi3.fmi3Error for status, _ in log.messages)
 
 
-def test_every_call_on_a_null_instance_is_an_error_not_a_crash(fmu3):
+@pytest.mark.parametrize("which", ["biped", "stepcontrol"])
+def test_every_call_on_a_null_instance_is_an_error_not_a_crash(fmu3, controllers3, which):
     """Each status-returning fmi3* function, called with a null instance and null or zero
     arguments, returns fmi3Error."""
     import ctypes
-    s, _ = _slave(fmu3, Log())
+    s, _ = _slave(fmu3 if which == "biped" else controllers3[which], Log())
     try:
         called = 0
         for name in sorted(set(re.findall(r"def (fmi3\w+)\(", Path(fmpy.fmi3.__file__).read_text()))):
