@@ -112,3 +112,11 @@ def test_a_bad_stop_time_is_one_clear_error(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("pvpdw: error: stop time 0.01") and "\n" not in err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_controller_source_fmu_is_one_clear_error(tmp_path, capsys):
+    out = tmp_path / "law.fmu"
+    assert main(["build-fmu", "--model", "pvpdw_law", "--with-sources", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "pvpdw: error: pvpdw_law: a source FMU (--with-sources) is built for the biped only"
+    assert list(tmp_path.iterdir()) == []
