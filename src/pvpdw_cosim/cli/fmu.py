@@ -11,14 +11,24 @@ from pvpdw_cosim.cli.args import output_dir, positive
 
 def cmd_build_fmu(args: argparse.Namespace) -> int:
     from pvpdw_cosim.fmu.build import build_fmu
-    out = Path(args.out) if args.out else Path.cwd() / "pvpdw_biped.fmu"
+    from pvpdw_cosim.systems.controllers import MODELS
+    model = MODELS[args.model]
+    out = Path(args.out) if args.out else Path.cwd() / f"{model.identifier}.fmu"
     path = build_fmu(out, with_sources=args.with_sources, platforms=args.platforms,
-                     fmi_version=args.fmi_version)
+                     fmi_version=args.fmi_version, model=model)
     print(path)
     if args.reference:
-        from pvpdw_cosim.export.crosscheck import write_reference
+        from pvpdw_cosim.export.crosscheck import embed_reference, write_reference
+        embed_reference(path, args.model)   # the run inside the FMU too: FMI-LS-REF under extra/
         for f in write_reference(path):
             print(f)
+    return 0
+
+
+def cmd_cross_check(args: argparse.Namespace) -> int:
+    from pvpdw_cosim.export.crosscheck import write_cross_check
+    for folder in write_cross_check(Path(args.dir), stop_time=args.stop_time):
+        print(folder)
     return 0
 
 
@@ -77,19 +87,35 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("build-fmu", help="build the FMU (co-simulation + model exchange)")
-    p.add_argument("--out", help="where to write the FMU (default ./pvpdw_biped.fmu)")
+    p.add_argument("--model", choices=("biped", "pvpdw_law", "stepcontrol"), default="biped",
+                   help="the biped (default) or one of the controller FMUs (co-simulation only)")
+    p.add_argument("--out", help="where to write the FMU (default ./<model identifier>.fmu, e.g. "
+                                 "./pvpdw_biped.fmu)")
     p.add_argument("--with-sources", action="store_true",
                    help="also put the C sources in sources/ (a source FMU)")
     p.add_argument("--reference", action="store_true",
-                   help="also write <model>_ref.csv and <model>_ref.opt next to the FMU")
+                   help="also write <model>_ref.csv and <model>_ref.opt next to the FMU, and put the "
+                        "reference run into the FMU (FMI-LS-REF, under extra/)")
     p.add_argument("--platforms", metavar="all|LIST",
                    help="binaries for these platforms: all, or a comma-separated list of x86_64-linux, "
                         "aarch64-linux, x86_64-windows, x86_64-darwin, aarch64-darwin (default: this "
                         "machine's only); see docs/fmu.md, Platforms")
     p.add_argument("--fmi-version", choices=("2", "3"), default="2",
-                   help="FMI version of the FMU: 2 (default) or 3 (co-simulation with event mode and "
-                        "early return, model exchange); see docs/fmu.md, FMI 3.0")
+                   help="FMI version of the FMU: 2 (default) or 3 (the biped: co-simulation with event "
+                        "mode and early return, model exchange; a controller: co-simulation); see "
+                        "docs/fmu.md, FMI 3.0")
     p.set_defaults(func=cmd_build_fmu)
+
+    p = sub.add_parser(
+        "cross-check", help="write the FMI Cross-Check tree of the three FMUs (FMI 2.0 and 3.0)",
+        description="Write fmus/<2.0|3.0>/<cs|me>/<platform>/pvpdw-cosim/<version>/<Model>/ with "
+                    "<Model>.fmu, <Model>_ref.csv, <Model>_ref.opt (and the controllers' <Model>_in.csv) "
+                    "and README.md for the biped and both controllers; each FMU carries the same "
+                    "reference run as an FMI-LS-REF experiment under extra/. See docs/fmu.md.")
+    p.add_argument("dir", help="the folder to write the tree into (created if needed)")
+    p.add_argument("--stop-time", type=positive, default=10.0,
+                   help="end of the reference run in s (default 10: about 7 heel strikes)")
+    p.set_defaults(func=cmd_cross_check)
 
     p = sub.add_parser("demo", help="build the FMU if needed and simulate the Table I gait")
     p.add_argument("--time", type=positive, default=30.0, help="simulated time in s (default 30)")
