@@ -465,6 +465,23 @@ static void set_defaults(Model *m) {
 }
 
 
+/* A Real the layer's setter has accepted (value reference, range and mode checked): stored,
+ * with what it implies. A tol set so wins over the importer's tolerance; a start-state
+ * parameter (NAME_start, variables.toml's section start) sets its state too, so an importer
+ * that applies parameters only sets the start state. The state stays settable itself: the
+ * later write wins. */
+static void store_real(Model *m, unsigned vr, double value) {
+    if (vr == VR_tol) m->tol_explicit = 1;
+    m->r[vr] = value;
+    for (int i = 0; i < N_START; i++)
+        if ((unsigned)START_PARAM_VR[i] == vr) m->r[START_STATE_VR[i]] = value;
+}
+
+/* Kinds of Real a setter accepts only before initialization ends. */
+static int is_start_value_kind(int kind) {
+    return kind == KIND_PARAMETER || kind == KIND_SETTING || kind == KIND_STATE || kind == KIND_START;
+}
+
 /* The state after a heel strike is where a step starts: at initialization, step 0 starts. */
 static void begin_first_step(Model *m) {
     double x[NX];

@@ -149,7 +149,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
         if (kind == KIND_STATE && m->type == fmi2ModelExchange && (m->mode & (ST_EVENT | ST_CONT))) {
             /* accepted as fmi2SetContinuousStates would be: CasADi's FMU import (DaeBuilder)
              * evaluates the right-hand side by setting the states with fmi2SetReal */
-        } else if (kind == KIND_PARAMETER || kind == KIND_SETTING || kind == KIND_STATE) {
+        } else if (is_start_value_kind(kind)) {
             if (!(m->mode & (ST_INSTANTIATED | ST_INIT)))
                 return FAIL(m, "fmi2SetReal: %s can only be set before initialization ends", REAL_NAME[vr[i]]);
         } else if (kind != KIND_INPUT) {
@@ -160,8 +160,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     }
     for (size_t i = 0; i < n; i++) {
         if (REAL_KIND[vr[i]] == KIND_INPUT && m->r[vr[i]] != value[i]) input_changed = 1;
-        if (vr[i] == VR_tol) m->tol_explicit = 1; /* wins over the importer's tolerance */
-        m->r[vr[i]] = value[i];
+        store_real(m, vr[i], value[i]); /* tol wins over the importer's; NAME_start sets NAME */
     }
     if (input_changed) m->ig.valid = 0; /* the solver restarts from the current state */
     m->outputs_dirty = 1;

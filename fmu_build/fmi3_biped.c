@@ -284,7 +284,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
         kind = REAL_KIND[vr[i]];
         if (kind == KIND_STATE && m->type == KIND_ME && (m->mode & (ST_EVENT | ST_CONT))) {
             /* as fmi3SetContinuousStates */
-        } else if (kind == KIND_PARAMETER || kind == KIND_SETTING || kind == KIND_STATE) {
+        } else if (is_start_value_kind(kind)) {
             if (!(m->mode & (ST_INSTANTIATED | ST_INIT)))
                 return FAIL(m, "fmi3SetFloat64: %s can only be set before initialization ends", REAL_NAME[vr[i]]);
         } else if (kind != KIND_INPUT) {
@@ -295,8 +295,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     }
     for (size_t i = 0; i < n; i++) {
         if (REAL_KIND[vr[i]] == KIND_INPUT && m->r[vr[i]] != value[i]) input_changed = 1;
-        if (vr[i] == VR_tol) m->tol_explicit = 1;
-        m->r[vr[i]] = value[i];
+        store_real(m, vr[i], value[i]);
     }
     if (input_changed) m->ig.valid = 0;
     m->outputs_dirty = 1;

@@ -9,7 +9,7 @@ from pathlib import Path
 
 TABLE_PATH = Path(__file__).with_name("variables.toml")
 
-SECTIONS = ("parameter", "setting", "state", "input", "output", "step", "diagnostic")
+SECTIONS = ("parameter", "setting", "state", "input", "output", "step", "diagnostic", "start")
 # Sections the reader adds: one der(NAME) row per state.
 DERIVED = ("derivative",)
 # Value references are numbered over these types in this order (see `load`).
@@ -33,16 +33,17 @@ class Variable:
     value_reference: int = 0
     derivative_unit: str | None = None
     derivative_of: str | None = None
+    start_of: str | None = None      # the state a start-state parameter sets (section start)
 
     @property
     def causality(self) -> str:
         return {"parameter": "parameter", "setting": "parameter", "state": "local",
                 "input": "input", "output": "output", "step": "output",
-                "diagnostic": "output", "derivative": "local"}[self.section]
+                "diagnostic": "output", "derivative": "local", "start": "parameter"}[self.section]
 
     @property
     def variability(self) -> str:
-        if self.section in ("parameter", "setting"):
+        if self.section in ("parameter", "setting", "start"):
             return "fixed"
         if self.section in ("step", "diagnostic") or self.type != "Real":
             return "discrete"
@@ -50,7 +51,7 @@ class Variable:
 
     @property
     def initial(self) -> str | None:
-        if self.section in ("parameter", "setting", "state"):
+        if self.section in ("parameter", "setting", "state", "start"):
             return "exact"
         if self.section in ("output", "step", "diagnostic", "derivative"):
             return "calculated"
@@ -116,6 +117,18 @@ def _copied(path: Path, name: str, spec: dict) -> dict:
     return {k: val for k, val in (fields | own).items() if val is not None}
 
 
+def _start_row(path: str | Path, v: Variable, rows: list[Variable]) -> Variable:
+    """A start-state parameter with its state's unit, start value and range (one source)."""
+    states = {s.name: s for s in rows if s.section == "state"}
+    if v.start_of not in states:
+        raise ValueError(f"{path}: {v.name}: start_of = {v.start_of!r} names no state")
+    s = states[v.start_of]
+    return replace(v, unit=s.unit, start=s.start, min=s.min, max=s.max, min_exclusive=s.min_exclusive,
+                   max_exclusive=s.max_exclusive, description=v.description or
+                   f"start value of {s.name} (setting it sets {s.name}, for importers that apply "
+                   "parameters only)")
+
+
 @cache
 def load(path: str | Path = TABLE_PATH) -> Table:
     """Parse the table and assign value references.
@@ -134,7 +147,8 @@ def load(path: str | Path = TABLE_PATH) -> Table:
     for section in SECTIONS:
         for name, spec in raw.get(section, {}).items():
             spec = _copied(Path(path), name, spec)
-            rows.append(Variable(name=name, section=section, **{k: spec[k] for k in spec}))
+            rows.append(Variable(name=name, section=section, **{"description": "", **spec}))
+    rows = [_start_row(path, v, rows) if v.section == "start" else v for v in rows]
     for state in [v for v in rows if v.section == "state"]:
         rows.append(Variable(name=f"der({state.name})", section="derivative",
                              description=f"time derivative of {state.name}",

@@ -52,15 +52,10 @@ def archives(tmp_path_factory):
     return out
 
 
-def master_times(path, schedule=None, drop_start=False) -> list[float]:
-    """Heel-strike times of the package's Jacobi master on the archive (optionally with the
-    biped's bound start state removed: the FMU's own start values are used then)."""
-    with ssp.SspFile(path) as f:
-        if drop_start:
-            for n in STATES:
-                f.system.component(PLANT).parameters.pop(n)
-        with Master(f.system) as m:
-            return [s["t_impact"] for s in m.run(H, steps=N, schedule=schedule).steps]
+def master_times(path, schedule=None) -> list[float]:
+    """Heel-strike times of the package's Jacobi master on the archive."""
+    with ssp.SspFile(path) as f, Master(f.system) as m:
+        return [s["t_impact"] for s in m.run(H, steps=N, schedule=schedule).steps]
 
 
 def ecos_times(path, parameter_set) -> list[float]:
@@ -207,12 +202,12 @@ def test_fmpy_runs_the_archive_as_the_master_does_from_zero_connectors(archives,
 
 
 @pytest.mark.parametrize("name", SYSTEMS)
-def test_libcosim_runs_the_archive_but_not_its_start_state(archives, name):
-    """libcosim applies the parameters but drops the biped's bound start state (FMI locals):
-    its run is the master's from the FMU's own start values, whichever start is bound."""
-    for start in ("gait", "perturbed"):
-        path = archives[name, start]
-        agree(libcosim_times(path), master_times(path, drop_start=True), 1e-9)
+@pytest.mark.parametrize("start", ["gait", "perturbed"])
+def test_libcosim_runs_the_archive_as_the_master_does(archives, name, start):
+    """libcosim applies parameters and inputs only: the start state, bound through the
+    biped's start-state parameters (theta1_start ...), is applied, the perturbed one too."""
+    path = archives[name, start]
+    agree(libcosim_times(path), master_times(path), 1e-9)
 
 
 def test_a_plain_ecos_init_applies_no_parameter_set(archives, ecos_tmp):

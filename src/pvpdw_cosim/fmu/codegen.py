@@ -23,7 +23,7 @@ VARS_H = "model_vars.h"
 SIZES_H = "model_sizes.h"
 
 # kinds, in the order the C layer's enum expects them
-KINDS = ("parameter", "setting", "state", "input", "output", "step", "diagnostic", "derivative")
+KINDS = ("parameter", "setting", "state", "input", "output", "step", "diagnostic", "derivative", "start")
 
 
 def _c_double(value: float | None) -> str:
@@ -151,6 +151,11 @@ def generate_vars_h(out_dir: Path, fns: dict[str, ca.Function], table: Table, mo
                       ("INTEGER_INPUT", int_inputs), ("OUTPUT", table.section("output")),
                       ("DERIVATIVE", table.section("derivative"))):
         arr("int", f"{key}_VR", [str(v.value_reference) for v in rows] or ["-1"])
+    starts = table.section("start")   # start-state parameters and the states they set
+    lines.append(f"#define N_START {len(starts)}")
+    if starts:   # (a table without them gets no arrays: an array nothing reads is a warning)
+        arr("int", "START_PARAM_VR", [str(v.value_reference) for v in starts])
+        arr("int", "START_STATE_VR", [str(table[v.start_of].value_reference) for v in starts])
     step_reals = [v for v in table.section("step") if v.type == "Real"]
     lines.append(f"#define N_STEP_REAL {len(step_reals)}")
     arr("int", "STEP_REAL_VR", [str(v.value_reference) for v in step_reals] or ["-1"])

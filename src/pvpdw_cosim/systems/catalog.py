@@ -7,8 +7,9 @@ stabilized  the biped with its own law, and the step-to-step controller FMU acti
             stepcontrol; stepcontrol.dphi -> biped.dphi), gains for the given parameters
 
 Both start the biped on the 1-period gait of the given parameters (its post-impact state is
-bound as the biped's start values). Each component declares its outputs and the inputs a
-connection feeds, nothing else (the biped's other inputs keep their start value 0).
+the biped's start state, which the archive binds through theta1_start ... dtheta2_start).
+Each component declares its outputs and the inputs a connection feeds, nothing else (the
+biped's other inputs keep their start value 0).
 """
 from __future__ import annotations
 

@@ -10,9 +10,10 @@ removes whatever happens, and streams one JSON line per heel strike back; any fa
 becomes one line. Ctrl-C (to the parent or to both) ends the run with the heel strikes so
 far.
 
-libcosim applies the .ssd's parameter values to parameters and inputs only; the plant's
-start state (bound too, FMI locals) is applied with real_initial_value, as is the
-perturbation. The communication step is rounded to whole nanoseconds.
+libcosim applies the .ssd's parameter values to parameters and inputs only, so the plant's
+start state is bound through its start-state parameters (theta1_start ...); the state the
+package's master started from (the perturbed one, with a perturbation) is set on these
+too, with real_initial_value. The communication step is rounded to whole nanoseconds.
 """
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
     from pvpdw_cosim.params import STATES
     from pvpdw_cosim.simulate import RECORD_VARIABLES
     from pvpdw_cosim.systems.master import PLANT_INPUTS, CosimRun, Master, check_run, short_run, two_strikes
-    from pvpdw_cosim.systems.ssp import SspFile
+    from pvpdw_cosim.systems.ssp import SspFile, start_parameters
     size = check_run(h, steps, stop, perturb)
     step_ns = round(size.h * 1e9)
     if step_ns < 1:
@@ -49,9 +50,10 @@ def run_libcosim(path, h: float, steps: int | None = None, stop: float | None = 
             state = m.initialize(size.perturb)
             plant, params = m.plant, m.plant_params()
             var = m.units[plant].var
+        start = start_parameters(f.system.component(plant).fmu)   # a state is set through them
         inputs = [n for n in PLANT_INPUTS if n in var]
         job = {"dir": str(f.dir.resolve()), "step_ns": step_ns, "horizon_ns": size.horizon * 1e9,
-               "steps": steps, "plant": plant, "state": [var[n].valueReference for n in STATES],
+               "steps": steps, "plant": plant, "state": [var[start.get(n, n)].valueReference for n in STATES],
                "values": list(state), "count": var["step_count"].valueReference,
                "record": [var[n].valueReference for n in RECORD_VARIABLES],
                "inputs": [var[n].valueReference for n in inputs]}

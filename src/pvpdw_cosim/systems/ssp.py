@@ -14,9 +14,11 @@ connections, and binds the parameter set twice, with the same values:
         and ecos read component bindings only; ecos merges the parts of one name into one
         set, applied by init(parameter_set=<system>))
 
-libcosim applies values to parameters and inputs only; the biped's start state (FMI locals
-with initial = exact) is bound too, and the package's masters, ecos and fmpy apply it. A
-DefaultExperiment carries the OSP annotation with a fixed step size, so libcosimpy's
+A component names its start state by the states (theta1 ...: what the package's masters
+set); the archive binds it through the FMU's start-state parameters (NAME_start, which set
+NAME: `start_parameters`) where the FMU has them, since libcosim applies values to
+parameters and inputs only (an FMI local it drops with a warning). Reading maps them back.
+A DefaultExperiment carries the OSP annotation with a fixed step size, so libcosimpy's
 CosimExecution.from_ssp_file runs the file as it is.
 
 `check` validates the .ssd and the .ssv against the SSP 1.0 XML schemas that fmpy ships
@@ -148,6 +150,22 @@ def fmu_connectors(fmu: Path) -> dict[str, tuple[str, str]]:
     return {v.name: (v.causality, v.type) for v in md.modelVariables if v.causality in ("input", "output")}
 
 
+def start_parameters(fmu: Path) -> dict[str, str]:
+    """The FMU's start-state parameters as state NAME -> parameter NAME_start: a parameter
+    whose name is a local variable's plus "_start" (variables.toml's section start)."""
+    from pvpdw_cosim.simulate import read_fmu
+    var = {v.name: v for v in read_fmu(Path(fmu)).modelVariables}
+    return {n[:-6]: n for n, v in var.items() if n.endswith("_start") and v.causality == "parameter"
+            and n[:-6] in var and var[n[:-6]].causality == "local"}
+
+
+def bound_values(c: Component) -> dict[str, float | int | bool]:
+    """The component's values as the archive binds them: a start state through the FMU's
+    start-state parameters (`start_parameters`)."""
+    names = start_parameters(c.fmu)
+    return {names.get(n, n): v for n, v in c.parameters.items()}
+
+
 def _parameter_set(parent: ET.Element | None, name: str, values: dict) -> ET.Element:
     """An ssv:ParameterSet `name` holding `values` (NAME -> value), under `parent` if given."""
     attrs = {"version": "1.0", "name": name}
@@ -168,7 +186,7 @@ def ssv_path(system: System) -> str:
 
 def system_parameters(system: System) -> dict[str, float | int | bool]:
     """The system's one parameter set: every component's bound values, named COMPONENT.VARIABLE."""
-    return {f"{c.name}.{n}": v for c in system.components for n, v in c.parameters.items()}
+    return {f"{c.name}.{n}": v for c in system.components for n, v in bound_values(c).items()}
 
 
 def ssv_text(system: System) -> str:
@@ -201,7 +219,7 @@ def ssd_text(system: System) -> str:
         if c.parameters:
             pb = ET.SubElement(ET.SubElement(comp, _q("ssd", "ParameterBindings")),
                                _q("ssd", "ParameterBinding"))
-            _parameter_set(ET.SubElement(pb, _q("ssd", "ParameterValues")), system.name, c.parameters)
+            _parameter_set(ET.SubElement(pb, _q("ssd", "ParameterValues")), system.name, bound_values(c))
     connections = ET.SubElement(sysel, _q("ssd", "Connections"))
     for a, ca_, b, cb in system.connections:
         ET.SubElement(connections, _q("ssd", "Connection"),
@@ -380,6 +398,8 @@ class SspFile:
         if not comps:
             raise DataError(f"{self.path}: the system has no FMU component")
         self._system_set(sysel, {c.name: c for c in comps})
+        for c in comps:
+            self._start_state(c)
         conns = []
         for c in sysel.findall("ssd:Connections/ssd:Connection", NS):
             conns.append(tuple(_required(c, ("startElement", "startConnector", "endElement", "endConnector"),
@@ -438,6 +458,21 @@ class SspFile:
                         raise DataError(f"{self.path}: {full} = {value!r} in the system's parameter set, "
                                         f"{bound[var]!r} in the component's binding")
                     bound[var] = value
+
+    def _start_state(self, c: Component) -> None:
+        """Name the start state bound through start-state parameters by the states (a state
+        bound both ways must be bound to the same value)."""
+        try:
+            names = start_parameters(c.fmu)
+        except (DataError, InputError) as e:
+            raise DataError(f"{self.path}: component {c.name}: {str(e).replace(str(c.fmu), c.fmu.name)}") from None
+        for state, param in names.items():
+            if param in c.parameters:
+                value = c.parameters.pop(param)
+                if state in c.parameters and c.parameters[state] != value:
+                    raise DataError(f"{self.path}: component {c.name}: {param} = {value!r} but "
+                                    f"{state} = {c.parameters[state]!r} (both set the start state)")
+                c.parameters[state] = value
 
     def close(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
