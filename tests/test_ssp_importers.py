@@ -13,6 +13,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from pvpdw_cosim import presets
 from pvpdw_cosim.errors import DataError
 from pvpdw_cosim.params import STATES
 from pvpdw_cosim.systems import ssp
@@ -98,15 +99,19 @@ def libcosim_times(path) -> list[float]:
     return times
 
 
-def fmpy_times(path) -> list[float]:
+def fmpy_times(path, ssv=None) -> list[float]:
     """fmpy's simulate_ssp with the archive's parameter set (the system-level binding, which
-    fmpy's read_ssd reads from resources/<system>.ssv). fmpy 0.3.32 sets a Boolean from the
-    .ssv's text ("false" != 0.0 is True), so Booleans are given as Python bools."""
+    fmpy's read_ssd reads from resources/<system>.ssv), or the .ssv file `ssv`. fmpy 0.3.32
+    sets a Boolean from the .ssv's text ("false" != 0.0 is True), so Booleans are given as
+    Python bools."""
     need("fmpy.ssp.simulation", "fmpy")
     from fmpy.ssp.simulation import simulate_ssp
-    from fmpy.ssp.ssd import read_ssd
-    (binding,) = read_ssd(str(path)).system.parameterBindings
-    (pset,) = binding.parameterValues
+    from fmpy.ssp.ssd import read_ssd, read_ssv
+    if ssv is None:
+        (binding,) = read_ssd(str(path)).system.parameterBindings
+        (pset,) = binding.parameterValues
+    else:
+        pset = read_ssv(str(ssv))
     for p in pset.parameters:
         if p.type == "Boolean":
             p.value = p.value == "true"
@@ -139,7 +144,8 @@ def test_the_archive_has_one_parameter_set_and_every_input_connected(archives, n
     with zipfile.ZipFile(path) as z:
         ssd, ssv = z.read(ssp.SSD_NAME).decode(), z.read(f"resources/{name}.ssv").decode()
     assert f'<ssd:ParameterBinding source="resources/{name}.ssv"' in ssd
-    assert set(re.findall(r'<ssv:ParameterSet version="1.0" name="([^"]*)"', ssd)) == {name}
+    named = re.findall(r'<ssv:ParameterSet version="1.0" name="([^"]*)"', ssd)
+    assert named[0] == name and set(named) == {name} | set(presets.names() if name == "pvpdw" else [])
     with ssp.SspFile(path) as f:
         assert f.parameter_files == [(f.dir / f"resources/{name}.ssv").resolve()]
         assert {m.group(1) for m in re.finditer(r'<ssv:Parameter name="([^"]+)"', ssv)} == \
@@ -220,3 +226,39 @@ def test_a_plain_ecos_init_applies_no_parameter_set(archives, ecos_tmp):
     with ecospy.EcosSimulation(step_size=H, ssp_path=str(archives["pvpdw", "gait"])) as sim:
         assert sim.init(parameter_set="pvpdw")
         assert sim.get_bool(f"{PLANT}::pvpdw_on") is False
+
+
+# ---------------------------------------------------------------------------- presets
+def test_the_pvpdw_archive_carries_every_preset_as_a_parameter_set(archives):
+    """resources/presets/<P>.ssv (schema-valid, `check`) and the same values inline in each
+    component, after its part of the system's set (libcosim's default is a component's first)."""
+    path = archives["pvpdw", "gait"]
+    assert ssp.check(path) == []
+    with ssp.SspFile(path) as f:
+        assert [p.name for p in f.preset_files] == [f"{n}.ssv" for n in presets.names()]
+        assert list(f.system.parameter_sets) == presets.names()
+        for name in presets.names():
+            pre, sets = presets.get(name), f.system.parameter_sets[name]
+            assert [sets[PLANT][n] for n in STATES] == list(pre.state)
+            assert {k: sets[PLANT][k] for k in pre.params} == {**pre.params, "pvpdw_on": False}
+            assert sets["law"]["phi"] == (pre.params["phi"] if pre.params["pvpdw_on"] else 0.0)
+            ssv = (f.dir / ssp.preset_path(name)).read_text()
+            named = dict(re.findall(r'<ssv:Parameter name="([^"]+)">\s*<ssv:\w+ value="([^"]+)"', ssv))
+            inline = {f"{c}.{k}": v for c, vals in sets.items()
+                      for k, v in ssp.bound_values(f.system.component(c), vals).items()}
+            assert named == {k: ssp._fmt(v)[1] for k, v in inline.items()}
+        assert f.system.component(PLANT).parameters["theta1"] != presets.get("compass-gait").state[0]
+
+
+@pytest.mark.parametrize("preset", ["table1-slope", "compass-gait"])
+def test_a_preset_set_runs_the_presets_walker_in_ecos_and_fmpy(archives, ecos_tmp, sim, preset):
+    """ecos applies the preset's set by its name, fmpy the preset's .ssv: each runs the
+    preset's walker as the package's one-FMU Simulator does (passive walkers: the law FMU's
+    torque is 0, so fmpy's connectors at 0 over the first step change nothing)."""
+    path = archives["pvpdw", "gait"]
+    pre = presets.get(preset)
+    ref = [s["t_impact"] for s in sim.run_steps(N, params=dict(pre.params), state=pre.state).steps]
+    agree(ecos_times(path, preset), ref, 1e-9)
+    with zipfile.ZipFile(path) as z:
+        ssv = z.extract(ssp.preset_path(preset), path.parent / "extracted")
+    agree(fmpy_times(path, ssv), ref, 1e-9)

@@ -10,10 +10,16 @@ Both start the biped on the 1-period gait of the given parameters (its post-impa
 the biped's start state, which the archive binds through theta1_start ... dtheta2_start).
 Each component declares its outputs and the inputs a connection feeds, nothing else (the
 biped's other inputs keep their start value 0).
+
+pvpdw also carries every preset (model/presets.toml) as a named parameter set of its own
+(`preset_sets`): the preset's robot and start state on the biped and the law, complete, so an
+importer that applies that set alone (ecos: init(parameter_set=NAME)) runs the preset's
+walker. stabilized carries none: its controller's gains hold its own gait only.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim.errors import InputError
@@ -66,7 +72,8 @@ def make_system(name: str, overrides: Mapping[str, object] | None = None,
         conns = [(PLANT, "thetaH", "law", "thetaH"), ("law", "u1", PLANT, "u1_ext"),
                  ("law", "u2", PLANT, "u2_ext")]
         desc = "The PVPDW biped driven by the PVPDW law as a controller FMU of its own"
-        return _starts(System(name, [biped, law], conns, desc, h)), info
+        system = System(name, [biped, law], conns, desc, h, parameter_sets=preset_sets(over, law_names))
+        return _starts(system), info
     from pvpdw_cosim.systems.stepcontrol import design
     ctrl = design(over, dphi_max, gait=gait)
     info |= {"controller": ctrl.to_dict()}
@@ -77,6 +84,23 @@ def make_system(name: str, overrides: Mapping[str, object] | None = None,
     desc = ("The PVPDW biped with the step-to-step controller holding its 1-period gait "
             "(deadbeat gain on the post-impact section state, acting on dphi)")
     return _starts(System(name, [biped, sc], conns, desc, h)), info
+
+
+def preset_sets(over: Mapping[str, object], law_names: list[str]) -> dict[str, dict[str, dict]]:
+    """The pvpdw system's values for each preset: the settings given (`over` less the robot),
+    the preset's robot and start state on the biped (its own law off), the law's parameters
+    (at phi = 0, no torque, for a preset without the law)."""
+    from pvpdw_cosim import presets
+    robot = set(parameters.robot_names())
+    out = {}
+    for pname in presets.names():
+        pre = presets.get(pname)
+        given = {k: v for k, v in over.items() if k not in robot} | {
+            k: v for k, v in pre.params.items() if k != "pvpdw_on"}
+        p = parameters.full(given | ({} if pre.params["pvpdw_on"] else {"phi": 0.0}))
+        out[pname] = {PLANT: {**_biped_values(given, pre.state), "pvpdw_on": False},
+                      "law": {n: float(p[n]) for n in law_names}}
+    return out
 
 
 def _wired(system: System) -> System:
@@ -97,4 +121,9 @@ def _starts(system: System) -> System:
     _wired(system)
     with Master(system) as m:
         m.initialize()
+    for sets in system.parameter_sets.values():   # each preset's values, alone, too
+        one = replace(system, components=[replace(c, parameters=dict(sets.get(c.name, {})))
+                                          for c in system.components], parameter_sets={})
+        with Master(one) as m:
+            m.initialize()
     return system

@@ -76,6 +76,8 @@ class System:
     description: str = ""
     step_size: float = 1e-3
     source: Path | None = None     # the .ssp it was read from, if any (named in errors)
+    # other named parameter sets (the presets): set name -> component -> NAME -> value
+    parameter_sets: dict[str, dict[str, dict]] = field(default_factory=dict)
 
     def component(self, name: str) -> Component:
         for c in self.components:
@@ -159,11 +161,16 @@ def start_parameters(fmu: Path) -> dict[str, str]:
             and n[:-6] in var and var[n[:-6]].causality == "local"}
 
 
-def bound_values(c: Component) -> dict[str, float | int | bool]:
-    """The component's values as the archive binds them: a start state through the FMU's
-    start-state parameters (`start_parameters`)."""
+def bound_values(c: Component, values: dict | None = None) -> dict[str, float | int | bool]:
+    """The component's values (or `values` for it) as the archive binds them: a start state
+    through the FMU's start-state parameters (`start_parameters`)."""
     names = start_parameters(c.fmu)
-    return {names.get(n, n): v for n, v in c.parameters.items()}
+    return {names.get(n, n): v for n, v in (c.parameters if values is None else values).items()}
+
+
+def preset_path(name: str) -> str:
+    """Where in the archive the named parameter set (preset) `name` is: resources/presets/<name>.ssv."""
+    return f"resources/presets/{name}.ssv"
 
 
 def _parameter_set(parent: ET.Element | None, name: str, values: dict) -> ET.Element:
@@ -189,9 +196,15 @@ def system_parameters(system: System) -> dict[str, float | int | bool]:
     return {f"{c.name}.{n}": v for c in system.components for n, v in bound_values(c).items()}
 
 
-def ssv_text(system: System) -> str:
-    """The system's parameter set as an SSP 1.0 .ssv file (ssv:ParameterSet named after it)."""
-    root = _parameter_set(None, system.name, system_parameters(system))
+def ssv_text(system: System, preset: str | None = None) -> str:
+    """The system's parameter set (or its named set `preset`) as an SSP 1.0 .ssv file
+    (ssv:ParameterSet named after the system, or the preset; names COMPONENT.VARIABLE)."""
+    if preset is None:
+        root = _parameter_set(None, system.name, system_parameters(system))
+    else:
+        sets = system.parameter_sets[preset]
+        root = _parameter_set(None, preset, {f"{c.name}.{n}": v for c in system.components
+                                             for n, v in bound_values(c, sets.get(c.name, {})).items()})
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -220,6 +233,11 @@ def ssd_text(system: System) -> str:
             pb = ET.SubElement(ET.SubElement(comp, _q("ssd", "ParameterBindings")),
                                _q("ssd", "ParameterBinding"))
             _parameter_set(ET.SubElement(pb, _q("ssd", "ParameterValues")), system.name, bound_values(c))
+        for pname, sets in system.parameter_sets.items():   # after the system's own: libcosim's
+            if sets.get(c.name):                            # default is a component's first set
+                pb = ET.SubElement(comp.find("ssd:ParameterBindings", NS), _q("ssd", "ParameterBinding"))
+                _parameter_set(ET.SubElement(pb, _q("ssd", "ParameterValues")), pname,
+                               bound_values(c, sets[c.name]))
     connections = ET.SubElement(sysel, _q("ssd", "Connections"))
     for a, ca_, b, cb in system.connections:
         ET.SubElement(connections, _q("ssd", "Connection"),
@@ -256,6 +274,8 @@ def write_ssp(system: System, out_dir: str | Path, replace: bool = True) -> Path
         z.writestr(SSD_NAME, ssd_text(system))
         if any(c.parameters for c in system.components):
             z.writestr(ssv_path(system), ssv_text(system))
+        for pname in system.parameter_sets:
+            z.writestr(preset_path(pname), ssv_text(system, pname))
         for fmu in sorted({c.fmu for c in system.components}):
             z.write(fmu, f"resources/{fmu.name}")
     return path
@@ -372,6 +392,7 @@ class SspFile:
         if sysel is None:
             raise DataError(f"{self.path}: {SSD_NAME} has no ssd:System")
         comps = []
+        named: dict[str, dict[str, dict]] = {}
         for el in sysel.findall("ssd:Elements/ssd:Component", NS):
             name, source = _required(el, ("name", "source"), self.path, "a component")
             if name in {c.name for c in comps}:
@@ -388,18 +409,26 @@ class SspFile:
                 types = [t.tag.split("}")[1] for t in c if t.tag.startswith(f"{{{SSC}}}")]
                 connectors[cname] = (c.get("kind") or "", types[0] if types else "")
             values: dict[str, float | int | bool] = {}
-            for pset in el.findall("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
-                                   "ssv:ParameterSet", NS):
-                for pname, value in self._parameters(pset, f"of {name}").items():
-                    if pname in values:
-                        raise DataError(f"{self.path}: parameter {pname} of {name} is bound twice")
-                    values[pname] = value
+            for k, pset in enumerate(el.findall("ssd:ParameterBindings/ssd:ParameterBinding/"
+                                                "ssd:ParameterValues/ssv:ParameterSet", NS)):
+                own = self._parameters(pset, f"of {name}")
+                if k == 0:   # a component's first set is its part of the system's set
+                    values = own
+                    continue
+                sname = pset.get("name") or ""
+                if name in named.setdefault(sname, {}):
+                    raise DataError(f"{self.path}: component {name} binds the parameter set {sname!r} twice")
+                named[sname][name] = own
             comps.append(Component(name, fmu, values, connectors))
         if not comps:
             raise DataError(f"{self.path}: the system has no FMU component")
         self._system_set(sysel, {c.name: c for c in comps})
         for c in comps:
-            self._start_state(c)
+            c.parameters = self._start_state(c, c.parameters)
+            for sets in named.values():
+                if c.name in sets:
+                    sets[c.name] = self._start_state(c, sets[c.name])
+        self.preset_files = [f for f in (self.dir / preset_path(n) for n in named) if f.is_file()]
         conns = []
         for c in sysel.findall("ssd:Connections/ssd:Connection", NS):
             conns.append(tuple(_required(c, ("startElement", "startConnector", "endElement", "endConnector"),
@@ -417,7 +446,7 @@ class SspFile:
                 raise DataError(f"{self.path}: baseStepSize {text!r} is not a step size (a finite "
                                 "number of seconds > 0)") from None
         return System(sysel.get("name") or root.get("name") or self.path.stem, comps, conns,
-                      sysel.get("description") or "", h, self.path)
+                      sysel.get("description") or "", h, self.path, named)
 
     def _parameters(self, pset: ET.Element, whose: str) -> dict[str, float | int | bool]:
         """The values of one ssv:ParameterSet (NAME -> value); DataError names `whose`."""
@@ -459,20 +488,22 @@ class SspFile:
                                         f"{bound[var]!r} in the component's binding")
                     bound[var] = value
 
-    def _start_state(self, c: Component) -> None:
-        """Name the start state bound through start-state parameters by the states (a state
-        bound both ways must be bound to the same value)."""
+    def _start_state(self, c: Component, values: dict) -> dict:
+        """`values` of component `c` with the start state bound through start-state
+        parameters named by the states (a state bound both ways must have one value)."""
         try:
             names = start_parameters(c.fmu)
         except (DataError, InputError) as e:
             raise DataError(f"{self.path}: component {c.name}: {str(e).replace(str(c.fmu), c.fmu.name)}") from None
+        values = dict(values)
         for state, param in names.items():
-            if param in c.parameters:
-                value = c.parameters.pop(param)
-                if state in c.parameters and c.parameters[state] != value:
+            if param in values:
+                value = values.pop(param)
+                if state in values and values[state] != value:
                     raise DataError(f"{self.path}: component {c.name}: {param} = {value!r} but "
-                                    f"{state} = {c.parameters[state]!r} (both set the start state)")
-                c.parameters[state] = value
+                                    f"{state} = {values[state]!r} (both set the start state)")
+                values[state] = value
+        return values
 
     def close(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
@@ -557,5 +588,6 @@ def check(path: str | Path) -> list[str]:
     """All problems of an .ssp archive: schema (the .ssd, then each .ssv), then structure; []
     if none (DataError if it cannot be read at all)."""
     with SspFile(path) as f:
-        ssv = [p for s in f.parameter_files for p in schema_problems(s, "SystemStructureParameterValues.xsd")]
+        ssv = [p for s in f.parameter_files + f.preset_files
+               for p in schema_problems(s, "SystemStructureParameterValues.xsd")]
         return schema_problems(f.dir / SSD_NAME) + ssv + structure_problems(f.system)
