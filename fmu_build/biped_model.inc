@@ -53,6 +53,7 @@ typedef struct {
     Integrator ig;
     /* ---- not part of the FMU state */
     char instance_name[128];
+    char start_file[1024];   /* the FMI 2 layer's resources/start_values.txt (fmi2_shared.inc) */
     LAYER_CALLBACKS cb;
     const double *arg[SZ_ARG];
     double *res[SZ_RES];

@@ -63,6 +63,7 @@ typedef struct {
     int outputs_dirty;            /* feedthrough: outputs must be evaluated again */
     /* ---- not part of the FMU state */
     char instance_name[128];
+    char start_file[1024];        /* resources/start_values.txt (fmi2_shared.inc) */
     fmi2CallbackFunctions cb;
     const double *arg[SZ_ARG];
     double *res[SZ_RES];

@@ -16,8 +16,15 @@
  *   ST_ANY                        every mode (each one bit) an instance can be in
  *   TYPE_OFFERED(t), TYPES_OFFERED   whether it offers fmi2Type t; those types in words
  *   DO_STEP_STATUS(m), LAST_SUCCESSFUL_TIME(m), TERMINATED(m)   the status values
- *   set_defaults(m), logmsg, the instance fields mode, type, logging_on, cb, instance_name;
- *   REAL_* and MODEL_* (model_vars.h)
+ *   set_defaults(m), logmsg, the instance fields mode, type, logging_on, cb, instance_name,
+ *   r, bv, start_file (not part of the FMU state); REAL_*, BOOLEAN_* and MODEL_* (model_vars.h)
+ *
+ * Start values from the FMU's resources: resources/start_values.txt, if there, holds lines
+ * "NAME VALUE" (a Real, or true/false for a Boolean; # starts a comment) that replace the
+ * built-in start values of parameters, settings, start-state parameters, states and inputs,
+ * at instantiation and at every reset. An SSP archive's copy of the FMU carries the system's
+ * values so (pvpdw_cosim.systems.ssp): an importer that applies no parameter set (ecos's
+ * plain init()) runs the system as it is. A bad line refuses the instance, naming it.
  */
 
 /* ------------------------------------------------------------------ instance */
@@ -36,11 +43,78 @@ static fmi2Component refuse_instance(const fmi2CallbackFunctions *f, fmi2String 
     return NULL;
 }
 
+static const char *real_check(int vr, double v, char *buf, size_t n);
+
+/* The file `leaf` in the resources folder of `uri` (file:///path, file:/path, file://host/path;
+ * percent-escapes decoded) into out; 0 if the URI is no file URI or too long. */
+static int resource_file(const char *uri, const char *leaf, char *out, size_t n) {
+    size_t k = 0;
+    if (!uri || strncmp(uri, "file:", 5) != 0) return 0;
+    uri += 5;
+    if (uri[0] == '/' && uri[1] == '/') {
+        uri += 2;
+        while (*uri && *uri != '/') uri++;   /* the host (empty, or localhost) */
+    }
+    for (; *uri && k + 1 < n; k++) {
+        unsigned hex;
+        if (uri[0] == '%' && sscanf(uri + 1, "%2x", &hex) == 1) { out[k] = (char)hex; uri += 3; }
+        else out[k] = *uri++;
+    }
+    if (*uri) return 0;
+    while (k > 0 && out[k - 1] == '/') k--;
+    if ((size_t)snprintf(out + k, n - k, "/%s", leaf) >= n - k) return 0;
+    return 1;
+}
+
+/* Apply m->start_file (if any) to m; 0 with the reason in err if a line is not a start value. */
+static int apply_start_values(INSTANCE *m, char *err, size_t n) {
+    char line[512], name[256], text[128], why[300];
+    int lineno = 0;
+    FILE *f = m->start_file[0] ? fopen(m->start_file, "r") : NULL;
+    if (!f) return 1;   /* none: the built-in start values */
+    while (fgets(line, sizeof line, f)) {
+        int vr = -1, kind, got = sscanf(line, "%255s %127s", name, text);
+        lineno++;
+        if (got < 1 || name[0] == '#') continue;
+        for (int i = 0; i < N_REAL && vr < 0; i++) if (!strcmp(REAL_NAME[i], name)) vr = i;
+        for (int i = 0; i < N_BOOLEAN && vr < 0; i++)
+            if (!strcmp(BOOLEAN_NAME[i], name)) vr = VR_BOOLEAN_BASE + i;
+        kind = vr >= 0 && vr < N_REAL ? REAL_KIND[vr] : -1;
+        if (got < 2) snprintf(why, sizeof why, "%s has no value", name);
+        else if (vr < 0) snprintf(why, sizeof why, "%s is not a Real or Boolean variable of %s", name,
+                                  MODEL_IDENTIFIER_STR);
+        else if (vr >= N_REAL) {
+            if (strcmp(text, "true") && strcmp(text, "false"))
+                snprintf(why, sizeof why, "%s = %s: a Boolean is true or false", name, text);
+            else { m->bv[vr - VR_BOOLEAN_BASE] = !strcmp(text, "true"); continue; }
+        } else if (kind != KIND_PARAMETER && kind != KIND_SETTING && kind != KIND_START && kind != KIND_STATE
+                   && kind != KIND_INPUT) snprintf(why, sizeof why, "%s has no start value to set", name);
+        else {
+            char *end;
+            double v = strtod(text, &end);
+            if (*end || end == text) snprintf(why, sizeof why, "%s = %s is not a number", name, text);
+            else if (!real_check(vr, v, why, sizeof why)) {
+                m->r[vr] = v;
+#if N_START > 0
+                for (int i = 0; i < N_START; i++) if (START_PARAM_VR[i] == vr) m->r[START_STATE_VR[i]] = v;
+#endif
+                continue;
+            }
+        }
+        snprintf(err, n, "%s line %d: %s", m->start_file, lineno, why);
+        fclose(f);
+        return 0;
+    }
+    fclose(f);
+    return 1;
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn) {
     INSTANCE *m;
-    (void)resources; (void)visible;
+    char err[1024];
+    (void)visible;
     if (!functions) return NULL; /* no logger to tell */
     if (!functions->allocateMemory || !functions->freeMemory)
         return refuse_instance(functions, name, "the allocateMemory and freeMemory callbacks are required");
@@ -57,7 +131,13 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : MODEL_IDENTIFIER_STR);
     m->type = type;
     m->logging_on = loggingOn ? 1 : 0;
+    if (!resource_file(resources, "start_values.txt", m->start_file, sizeof m->start_file))
+        m->start_file[0] = 0;   /* no resources folder to read: the built-in start values */
     set_defaults(m);
+    if (!apply_start_values(m, err, sizeof err)) {
+        functions->freeMemory(m);
+        return refuse_instance(functions, name, "%s", err);
+    }
     m->mode = ST_INSTANTIATED;
     return m;
 }
@@ -240,8 +320,10 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Reset(fmi2Component c) {
     INSTANCE *m = (INSTANCE *)c;
+    char err[1024];
     if (!m) return fmi2Error;
     set_defaults(m);
+    if (!apply_start_values(m, err, sizeof err)) return FAIL(m, "fmi2Reset: %s", err);
     m->mode = ST_INSTANTIATED;
     return fmi2OK;
 }

@@ -59,7 +59,8 @@ def master_times(path, schedule=None) -> list[float]:
         return [s["t_impact"] for s in m.run(H, steps=N, schedule=schedule).steps]
 
 
-def ecos_times(path, parameter_set) -> list[float]:
+def ecos_times(path, parameter_set=None) -> list[float]:
+    """ecos's heel-strike times; a plain init() unless a parameter set is named."""
     ecospy = need("ecospy", "ecospy", " (and Debian's libtbb12: apt-get install libtbb12)")
     ecospy.EcosLib.set_log_level("err")
     with ecospy.EcosSimulation(step_size=H, ssp_path=str(path)) as sim:
@@ -193,10 +194,11 @@ def test_a_hostile_parameter_set_is_refused(archives, tmp_path):
 @pytest.mark.parametrize("name", SYSTEMS)
 @pytest.mark.parametrize("start", ["gait", "perturbed"])
 def test_ecos_runs_the_archive_as_the_master_does(archives, ecos_tmp, name, start):
-    """ecos applies the one parameter set (named after the system), start state included, and
-    its fixed-step algorithm is the master's Jacobi ordering: the same heel strikes."""
+    """A plain init() applies no parameter set, but the archive's FMUs start at the system's
+    values (resources/start_values.txt), start state included, and ecos's fixed-step
+    algorithm is the master's Jacobi ordering: the same heel strikes."""
     path = archives[name, start]
-    agree(ecos_times(path, name), master_times(path), 1e-9)
+    agree(ecos_times(path), master_times(path), 1e-9)
 
 
 @pytest.mark.parametrize("name", SYSTEMS)
@@ -216,16 +218,34 @@ def test_libcosim_runs_the_archive_as_the_master_does(archives, name, start):
     agree(libcosim_times(path), master_times(path), 1e-9)
 
 
-def test_a_plain_ecos_init_applies_no_parameter_set(archives, ecos_tmp):
-    """Why ecos is given the set's name: ecospy 0.7.2's init() applies a parameter set only
-    when it names one, so a plain init() leaves every FMU at its own start values."""
+def test_the_archives_fmus_start_at_the_systems_values(archives, ecos_tmp):
+    """ecospy 0.7.2's init() applies a parameter set only when it names one, and never the
+    model description's start values: the FMU copies in the archive carry the system's
+    values as their own, in resources/start_values.txt and in modelDescription.xml."""
     ecospy = need("ecospy", "ecospy", " (and Debian's libtbb12: apt-get install libtbb12)")
-    with ecospy.EcosSimulation(step_size=H, ssp_path=str(archives["pvpdw", "gait"])) as sim:
+    path = archives["pvpdw", "perturbed"]
+    with ecospy.EcosSimulation(step_size=H, ssp_path=str(path)) as sim:
         assert sim.init()
-        assert sim.get_bool(f"{PLANT}::pvpdw_on") is True      # the FMU's start value; the set says false
-    with ecospy.EcosSimulation(step_size=H, ssp_path=str(archives["pvpdw", "gait"])) as sim:
-        assert sim.init(parameter_set="pvpdw")
-        assert sim.get_bool(f"{PLANT}::pvpdw_on") is False
+        assert sim.get_bool(f"{PLANT}::pvpdw_on") is False      # the FMU's built-in start value is true
+        got = [sim.get_real(f"{PLANT}::{n}") for n in STATES]
+    with ssp.SspFile(path) as f:
+        bound = f.system.component(PLANT).parameters
+        assert got == [bound[n] for n in STATES]
+        md = importlib.import_module("fmpy").read_model_description(str(f.system.component(PLANT).fmu))
+        start = {v.name: v.start for v in md.modelVariables}
+        assert [float(start[n]) for n in STATES] == [float(start[f"{n}_start"]) for n in STATES] == got
+
+
+def test_a_bad_start_value_in_an_fmu_refuses_the_instance(tmp_path):
+    """The FMU checks its resources' start values as its setter would, naming the line."""
+    from pvpdw_cosim.errors import FMUError
+    from pvpdw_cosim.systems import controllers
+    bad = tmp_path / "pvpdw_biped.fmu"
+    bad.write_bytes(ssp.fmu_with_start_values(controllers.fmu_path("biped"), {"pvpdw_on": False, "m": -1.0}))
+    system = ssp.System("bad", [ssp.Component(PLANT, bad)], [])
+    with pytest.raises(FMUError, match=r"fmi2Instantiate of pvpdw_biped.fmu failed: .*start_values.txt line 3: "
+                                       r"m = -1 is outside its valid range \(0, 10000\]"):
+        Master(system)
 
 
 # ---------------------------------------------------------------------------- presets

@@ -138,7 +138,7 @@ def test_a_step_that_holds_two_heel_strikes_ends_the_run_with_an_error(archive, 
 # ---------------------------------------------------------------------------- 2. libcosim
 def test_libcosim_failures_are_one_line_and_leave_nothing(archive, tmp, tmp_path):
     hip = tampered(archive, tmp_path / "hip.ssp", ssd=sub(
-        r'(<ssv:Parameter name="theta1">)', r'<ssv:Parameter name="y_hip_min"><ssv:Real value="0.99" />'
+        r'(<ssv:Parameter name="theta1_start">)', r'<ssv:Parameter name="y_hip_min"><ssv:Real value="0.99" />'
                                             r'</ssv:Parameter>\1'))
     bound = tampered(archive, tmp_path / "bound.ssp", ssd=sub(   # both copies of the parameter set
         r'(<ssv:Parameter name="dphi_max">\s*<ssv:Real value=")0.01', r'\g<1>7'), members={
@@ -266,12 +266,12 @@ def test_too_many_members_unsafe_names_and_hostile_xml_are_refused(archive, tmp,
 
 
 # ---------------------------------------------------------------------------- 5. tampering
-THETA1 = r'(<ssv:Parameter name="theta1">\s*<ssv:Real value=")[^"]+'
+THETA1 = r'(<ssv:Parameter name="theta1_start">\s*<ssv:Real value=")[^"]+'
 
 
 @pytest.mark.parametrize("case, words", [
-    ("nan", "parameter theta1 of biped: value 'nan' is not a finite number"),
-    ("inf", "parameter theta1 of biped: value 'inf' is not a finite number"),
+    ("nan", "parameter theta1_start of biped: value 'nan' is not a finite number"),
+    ("inf", "parameter theta1_start of biped: value 'inf' is not a finite number"),
     ("output", "biped.y_hip: a value is bound to an output variable"),
     ("base step", "osp:FixedStepAlgorithm has no baseStepSize"),
     ("guid", "fmi2Instantiate of pvpdw_biped.fmu failed: fmi2Instantiate: GUID"),
@@ -282,7 +282,7 @@ def test_a_tampered_archive_is_one_line_and_leaves_nothing(archive, tmp, tmp_pat
     edits = {
         "nan": dict(ssd=sub(THETA1, r"\g<1>nan")),
         "inf": dict(ssd=sub(THETA1, r"\g<1>inf")),
-        "output": dict(ssd=sub(r'<ssv:Parameter name="theta1">', '<ssv:Parameter name="y_hip">')),
+        "output": dict(ssd=sub(r'<ssv:Parameter name="theta1_start">', '<ssv:Parameter name="y_hip">')),
         "base step": dict(ssd=sub(r' baseStepSize="[^"]+"', "")),
         "guid": dict(members={BIPED: lambda d: fmu_edited({"modelDescription.xml": re.sub(
             rb'guid="\{.', b'guid="{X', zipfile.ZipFile(io.BytesIO(d)).read("modelDescription.xml"))})(d)}),

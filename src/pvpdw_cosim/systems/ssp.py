@@ -277,8 +277,53 @@ def write_ssp(system: System, out_dir: str | Path, replace: bool = True) -> Path
         for pname in system.parameter_sets:
             z.writestr(preset_path(pname), ssv_text(system, pname))
         for fmu in sorted({c.fmu for c in system.components}):
-            z.write(fmu, f"resources/{fmu.name}")
+            users = [c for c in system.components if c.fmu == fmu]
+            if len(users) == 1 and users[0].parameters:
+                z.writestr(f"resources/{fmu.name}", fmu_with_start_values(fmu, bound_values(users[0])))
+            else:   # (two components, two sets of values: the FMU's own start values)
+                z.write(fmu, f"resources/{fmu.name}")
     return path
+
+
+START_VALUES = "resources/start_values.txt"   # what the FMU reads at instantiation (fmi2_shared.inc)
+
+
+def fmu_with_start_values(fmu: Path, values: dict[str, float | int | bool]) -> bytes:
+    """The FMU (its bytes) with `values` (NAME -> value) as its start values: written to
+    resources/start_values.txt, which the package's FMI 2 FMUs apply at instantiation and
+    reset, and into modelDescription.xml's start attributes (a start-state parameter's state
+    too), so an importer that applies no parameter set still runs the system's values."""
+    import io
+
+    from pvpdw_cosim.simulate import read_fmu
+    types = {v.name: v.type for v in read_fmu(Path(fmu)).modelVariables}
+    # what the FMU reads: Reals and Booleans (a value of another type is structure_problems')
+    values = {n: v for n, v in values.items() if types.get(n) == ("Boolean" if isinstance(v, bool) else "Real")}
+    states = {p: s for s, p in start_parameters(fmu).items()}
+    described = {**values, **{states[n]: v for n, v in values.items() if n in states}}
+    lines = [f"{n} {_fmt(v)[1]}" for n, v in values.items()]
+    buf = io.BytesIO()
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as out:
+        for info in src.infolist():
+            if info.filename == START_VALUES:
+                continue
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                data = _described_starts(data, described)
+            out.writestr(info, data)
+        out.writestr(START_VALUES, "# the system's values (pvpdw_cosim.systems.ssp)\n" + "\n".join(lines) + "\n")
+    return buf.getvalue()
+
+
+def _described_starts(xml: bytes, values: dict) -> bytes:
+    """modelDescription.xml with the start attribute of each variable in `values` replaced."""
+    root = ET.fromstring(xml)
+    for sv in root.iter("ScalarVariable"):
+        if sv.get("name") in values:
+            for typed in sv:
+                if "start" in typed.attrib:
+                    typed.set("start", _fmt(values[sv.get("name")])[1])
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")).encode()
 
 
 # ---------------------------------------------------------------------------- reading
