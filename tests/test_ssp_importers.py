@@ -100,11 +100,11 @@ def libcosim_times(path) -> list[float]:
     return times
 
 
-def fmpy_times(path, ssv=None) -> list[float]:
+def fmpy_times(path, ssv=None, given=True) -> list[float]:
     """fmpy's simulate_ssp with the archive's parameter set (the system-level binding, which
     fmpy's read_ssd reads from resources/<system>.ssv), or the .ssv file `ssv`. fmpy 0.3.32
     sets a Boolean from the .ssv's text ("false" != 0.0 is True), so Booleans are given as
-    Python bools."""
+    Python bools. With given = False no set is applied: the FMUs' own start values."""
     need("fmpy.ssp.simulation", "fmpy")
     from fmpy.ssp.simulation import simulate_ssp
     from fmpy.ssp.ssd import read_ssd, read_ssv
@@ -116,7 +116,7 @@ def fmpy_times(path, ssv=None) -> list[float]:
     for p in pset.parameters:
         if p.type == "Boolean":
             p.value = p.value == "true"
-    r = simulate_ssp(str(path), stop_time=1.3 * N, step_size=H, parameter_set=pset)
+    r = simulate_ssp(str(path), stop_time=1.3 * N, step_size=H, parameter_set=pset if given else None)
     count, t = r[f"{PLANT}.step_count"], r[f"{PLANT}.t_impact_last"]
     new = np.nonzero(np.diff(np.concatenate([[0], count])))[0]
     return list(t[new])[:N]
@@ -202,11 +202,13 @@ def test_ecos_runs_the_archive_as_the_master_does(archives, ecos_tmp, name, star
 
 
 @pytest.mark.parametrize("name", SYSTEMS)
-def test_fmpy_runs_the_archive_as_the_master_does_from_zero_connectors(archives, name):
-    """simulate_ssp applies the parameter set, start state included; its master is Jacobi
-    with every connector 0 over the first communication step (`first_step_zero`)."""
+@pytest.mark.parametrize("given", [True, False])
+def test_fmpy_runs_the_archive_as_the_master_does_from_zero_connectors(archives, name, given):
+    """simulate_ssp applies the parameter set if given one, start state included, and the
+    FMUs start at the system's values anyway; its master is Jacobi with every connector 0
+    over the first communication step (`first_step_zero`), which no archive can change."""
     path = archives[name, "perturbed"]
-    agree(fmpy_times(path), master_times(path, schedule=first_step_zero(path)), 1e-9)
+    agree(fmpy_times(path, given=given), master_times(path, schedule=first_step_zero(path)), 1e-9)
 
 
 @pytest.mark.parametrize("name", SYSTEMS)
