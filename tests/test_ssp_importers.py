@@ -173,6 +173,14 @@ def test_a_parameter_set_that_disagrees_with_a_binding_is_refused(archives, tmp_
         ssp.SspFile(bad)
 
 
+def test_a_preset_file_that_disagrees_with_its_inline_copies_is_refused(archives, tmp_path):
+    bad = edited(archives["pvpdw", "gait"], tmp_path / "bad.ssp", "resources/presets/compass-gait.ssv",
+                 lambda d: re.sub(rb'(name="biped.gamma">\s*<ssv:Real value=")[^"]+', rb"\g<1>0.06", d))
+    with pytest.raises(DataError, match=r"resources/presets/compass-gait.ssv and the components' copies of "
+                                        r"the parameter set 'compass-gait' differ \(at biped.gamma\)"):
+        ssp.SspFile(bad)
+
+
 def test_a_hostile_parameter_set_is_refused(archives, tmp_path):
     """The .ssv is read like the .ssd: no entities expanded or fetched, no file outside."""
     path = archives["stabilized", "gait"]

@@ -474,6 +474,15 @@ class SspFile:
                 if c.name in sets:
                     sets[c.name] = self._start_state(c, sets[c.name])
         self.preset_files = [f for f in (self.dir / preset_path(n) for n in named) if f.is_file()]
+        for f in self.preset_files:   # each must say what the components' copies say
+            pname = f.stem
+            given = self._parameters(self._root(f, preset_path(pname), "ssv", "ParameterSet"), f"of {pname}")
+            inline = {f"{c.name}.{n}": v for c in comps for n, v in
+                      bound_values(c, named[pname].get(c.name, {})).items()}
+            if given != inline:
+                diff = sorted(set(given.items()) ^ set(inline.items()))[0][0]
+                raise DataError(f"{self.path}: {preset_path(pname)} and the components' copies of the "
+                                f"parameter set {pname!r} differ (at {diff})")
         conns = []
         for c in sysel.findall("ssd:Connections/ssd:Connection", NS):
             conns.append(tuple(_required(c, ("startElement", "startConnector", "endElement", "endConnector"),
