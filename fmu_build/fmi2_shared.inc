@@ -57,10 +57,15 @@ static int resource_file(const char *uri, const char *leaf, char *out, size_t n)
     }
     for (; *uri && k + 1 < n; k++) {
         unsigned hex;
-        if (uri[0] == '%' && sscanf(uri + 1, "%2x", &hex) == 1) { out[k] = (char)hex; uri += 3; }
+        static const char HEX[] = "0123456789abcdefABCDEF";
+        if (uri[0] == '%' && uri[1] && uri[2] && strchr(HEX, uri[1]) && strchr(HEX, uri[2]) &&
+            sscanf(uri + 1, "%2x", &hex) == 1) { out[k] = (char)hex; uri += 3; }
         else out[k] = *uri++;
     }
     if (*uri) return 0;
+    if (k > 2 && out[0] == '/' && out[2] == ':') {   /* file:///C:/... : the path is C:/... */
+        memmove(out, out + 1, --k);
+    }
     while (k > 0 && out[k - 1] == '/') k--;
     if ((size_t)snprintf(out + k, n - k, "/%s", leaf) >= n - k) return 0;
     return 1;

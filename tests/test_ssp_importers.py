@@ -246,6 +246,28 @@ def test_the_archives_fmus_start_at_the_systems_values(archives, ecos_tmp):
         assert [float(start[n]) for n in STATES] == [float(start[f"{n}_start"]) for n in STATES] == got
 
 
+def test_the_start_values_are_found_through_an_escaped_resources_uri(archives, tmp_path):
+    """fmpy passes file:///.../a%20folder%20%C3%BC/resources: the FMU decodes it."""
+    fmpy = importlib.import_module("fmpy")
+    from fmpy.fmi2 import FMU2Slave
+    path = archives["stabilized", "perturbed"]
+    with zipfile.ZipFile(path) as z:
+        (tmp_path / "biped.fmu").write_bytes(z.read("resources/pvpdw_biped.fmu"))
+    folder = tmp_path / "a folder \u00fc"
+    md = fmpy.read_model_description(str(tmp_path / "biped.fmu"))
+    fmpy.extract(str(tmp_path / "biped.fmu"), unzipdir=str(folder))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(folder), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="b")
+    fmu.instantiate()
+    try:
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        got = fmu.getReal([vr[n] for n in STATES])
+    finally:
+        fmu.freeInstance()
+    with ssp.SspFile(path) as f:
+        assert got == [f.system.component(PLANT).parameters[n] for n in STATES]
+
+
 def test_a_bad_start_value_in_an_fmu_refuses_the_instance(tmp_path):
     """The FMU checks its resources' start values as its setter would, naming the line."""
     from pvpdw_cosim.errors import FMUError
