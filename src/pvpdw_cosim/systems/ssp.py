@@ -10,9 +10,16 @@ connections, and binds the parameter set twice, with the same values:
     ssd:System / ssd:ParameterBindings / ssd:ParameterBinding source=resources/<system>.ssv
         (the system-level binding, which SSP defines and fmpy reads)
     ssd:Component / ssd:ParameterBindings / ssd:ParameterBinding / ssd:ParameterValues /
-        ssv:ParameterSet name=<system> (each component's part of the set, inline: libcosim
-        and ecos read component bindings only; ecos merges the parts of one name into one
-        set, applied by init(parameter_set=<system>))
+        ssv:ParameterSet name=<system> (each component's part of the set, inline and first:
+        libcosim and ecos read component bindings only, libcosim applies a component's
+        first set; ecos merges the parts of one name into one set, applied by
+        init(parameter_set=<system>))
+
+Each FMU copy in the archive also starts at its component's values (`fmu_with_start_values`:
+resources/start_values.txt, which the package's FMI 2 FMUs read, and modelDescription.xml's
+start attributes), because ecos's plain init() applies no set at all. A system's other named
+sets (System.parameter_sets: the presets) follow each component's first binding, inline
+under their names, and are written whole as resources/presets/<name>.ssv (`preset_path`).
 
 A component names its start state by the states (theta1 ...: what the package's masters
 set); the archive binds it through the FMU's start-state parameters (NAME_start, which set
@@ -27,7 +34,8 @@ CosimExecution.from_ssp_file runs the file as it is.
 Reading is defensive: an archive and each FMU in it are refused before anything is extracted
 if they hold more than MAX_MEMBERS files or unpack to more than MAX_BYTES (a zip bomb), or
 name a file outside their folder; a bound value must be a finite number of its type, and a
-value the system's parameter set and a component's binding both give must be the same.
+value the system's parameter set (or a preset's .ssv) and a component's binding both give
+must be the same.
 """
 from __future__ import annotations
 
