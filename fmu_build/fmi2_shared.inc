@@ -73,7 +73,7 @@ static int resource_file(const char *uri, const char *leaf, char *out, size_t n)
 
 /* Apply m->start_file (if any) to m; 0 with the reason in err if a line is not a start value. */
 static int apply_start_values(INSTANCE *m, char *err, size_t n) {
-    char line[512], name[256], text[128], why[300];
+    char line[512], name[256], text[128], why[400];
     int lineno = 0;
     FILE *f = m->start_file[0] ? fopen(m->start_file, "r") : NULL;
     if (!f) return 1;   /* none: the built-in start values */
@@ -85,19 +85,19 @@ static int apply_start_values(INSTANCE *m, char *err, size_t n) {
         for (int i = 0; i < N_BOOLEAN && vr < 0; i++)
             if (!strcmp(BOOLEAN_NAME[i], name)) vr = VR_BOOLEAN_BASE + i;
         kind = vr >= 0 && vr < N_REAL ? REAL_KIND[vr] : -1;
-        if (got < 2) snprintf(why, sizeof why, "%s has no value", name);
-        else if (vr < 0) snprintf(why, sizeof why, "%s is not a Real or Boolean variable of %s", name,
+        if (got < 2) snprintf(why, sizeof why, "%.200s has no value", name);
+        else if (vr < 0) snprintf(why, sizeof why, "%.200s is not a Real or Boolean variable of %.60s", name,
                                   MODEL_IDENTIFIER_STR);
         else if (vr >= N_REAL) {
             if (strcmp(text, "true") && strcmp(text, "false"))
-                snprintf(why, sizeof why, "%s = %s: a Boolean is true or false", name, text);
+                snprintf(why, sizeof why, "%.200s = %.60s: a Boolean is true or false", name, text);
             else { m->bv[vr - VR_BOOLEAN_BASE] = !strcmp(text, "true"); continue; }
         } else if (kind != KIND_PARAMETER && kind != KIND_SETTING && kind != KIND_START && kind != KIND_STATE
-                   && kind != KIND_INPUT) snprintf(why, sizeof why, "%s has no start value to set", name);
+                   && kind != KIND_INPUT) snprintf(why, sizeof why, "%.200s has no start value to set", name);
         else {
             char *end;
             double v = strtod(text, &end);
-            if (*end || end == text) snprintf(why, sizeof why, "%s = %s is not a number", name, text);
+            if (*end || end == text) snprintf(why, sizeof why, "%.200s = %.60s is not a number", name, text);
             else if (!real_check(vr, v, why, sizeof why)) {
                 m->r[vr] = v;
 #if N_START > 0
@@ -106,7 +106,7 @@ static int apply_start_values(INSTANCE *m, char *err, size_t n) {
                 continue;
             }
         }
-        snprintf(err, n, "%s line %d: %s", m->start_file, lineno, why);
+        snprintf(err, n, "%.500s line %d: %.400s", m->start_file, lineno, why);
         fclose(f);
         return 0;
     }
