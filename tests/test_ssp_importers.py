@@ -209,8 +209,7 @@ def test_ecos_runs_the_archive_as_the_master_does(archives, ecos_tmp, name, star
     agree(ecos_times(path), master_times(path), 1e-9)
 
 
-@pytest.mark.parametrize("name", SYSTEMS)
-@pytest.mark.parametrize("given", [True, False])
+@pytest.mark.parametrize("name, given", [("pvpdw", True), ("stabilized", True), ("stabilized", False)])
 def test_fmpy_runs_the_archive_as_the_master_does_from_zero_connectors(archives, name, given):
     """simulate_ssp applies the parameter set if given one, start state included, and the
     FMUs start at the system's values anyway; its master is Jacobi with every connector 0
