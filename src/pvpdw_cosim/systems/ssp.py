@@ -10,13 +10,22 @@ connections, and binds the parameter set twice, with the same values:
     ssd:System / ssd:ParameterBindings / ssd:ParameterBinding source=resources/<system>.ssv
         (the system-level binding, which SSP defines and fmpy reads)
     ssd:Component / ssd:ParameterBindings / ssd:ParameterBinding / ssd:ParameterValues /
-        ssv:ParameterSet name=<system> (each component's part of the set, inline: libcosim
-        and ecos read component bindings only; ecos merges the parts of one name into one
-        set, applied by init(parameter_set=<system>))
+        ssv:ParameterSet name=<system> (each component's part of the set, inline and first:
+        libcosim and ecos read component bindings only, libcosim applies a component's
+        first set; ecos merges the parts of one name into one set, applied by
+        init(parameter_set=<system>))
 
-libcosim applies values to parameters and inputs only; the biped's start state (FMI locals
-with initial = exact) is bound too, and the package's masters, ecos and fmpy apply it. A
-DefaultExperiment carries the OSP annotation with a fixed step size, so libcosimpy's
+Each FMU copy in the archive also starts at its component's values (`fmu_with_start_values`:
+resources/start_values.txt, which the package's FMI 2 FMUs read, and modelDescription.xml's
+start attributes), because ecos's plain init() applies no set at all. A system's other named
+sets (System.parameter_sets: the presets) follow each component's first binding, inline
+under their names, and are written whole as resources/presets/<name>.ssv (`preset_path`).
+
+A component names its start state by the states (theta1 ...: what the package's masters
+set); the archive binds it through the FMU's start-state parameters (NAME_start, which set
+NAME: `start_parameters`) where the FMU has them, since libcosim applies values to
+parameters and inputs only (an FMI local it drops with a warning). Reading maps them back.
+A DefaultExperiment carries the OSP annotation with a fixed step size, so libcosimpy's
 CosimExecution.from_ssp_file runs the file as it is.
 
 `check` validates the .ssd and the .ssv against the SSP 1.0 XML schemas that fmpy ships
@@ -25,7 +34,8 @@ CosimExecution.from_ssp_file runs the file as it is.
 Reading is defensive: an archive and each FMU in it are refused before anything is extracted
 if they hold more than MAX_MEMBERS files or unpack to more than MAX_BYTES (a zip bomb), or
 name a file outside their folder; a bound value must be a finite number of its type, and a
-value the system's parameter set and a component's binding both give must be the same.
+value the system's parameter set (or a preset's .ssv) and a component's binding both give
+must be the same.
 """
 from __future__ import annotations
 
@@ -81,6 +91,8 @@ class System:
     description: str = ""
     step_size: float = 1e-3
     source: Path | None = None     # the .ssp it was read from, if any (named in errors)
+    # other named parameter sets (the presets): set name -> component -> NAME -> value
+    parameter_sets: dict[str, dict[str, dict]] = field(default_factory=dict)
 
     def component(self, name: str) -> Component:
         for c in self.components:
@@ -156,6 +168,27 @@ def fmu_connectors(fmu: Path) -> dict[str, tuple[str, str]]:
             if v.causality in ("input", "output")}
 
 
+def start_parameters(fmu: Path) -> dict[str, str]:
+    """The FMU's start-state parameters as state NAME -> parameter NAME_start: a parameter
+    whose name is a local variable's plus "_start" (variables.toml's section start)."""
+    from pvpdw_cosim.simulate import read_fmu
+    var = {v.name: v for v in read_fmu(Path(fmu)).modelVariables}
+    return {n[:-6]: n for n, v in var.items() if n.endswith("_start") and v.causality == "parameter"
+            and n[:-6] in var and var[n[:-6]].causality == "local"}
+
+
+def bound_values(c: Component, values: dict | None = None) -> dict[str, float | int | bool]:
+    """The component's values (or `values` for it) as the archive binds them: a start state
+    through the FMU's start-state parameters (`start_parameters`)."""
+    names = start_parameters(c.fmu)
+    return {names.get(n, n): v for n, v in (c.parameters if values is None else values).items()}
+
+
+def preset_path(name: str) -> str:
+    """Where in the archive the named parameter set (preset) `name` is: resources/presets/<name>.ssv."""
+    return f"resources/presets/{name}.ssv"
+
+
 def _parameter_set(parent: ET.Element | None, name: str, values: dict) -> ET.Element:
     """An ssv:ParameterSet `name` holding `values` (NAME -> value), under `parent` if given."""
     attrs = {"version": "1.0", "name": name}
@@ -176,12 +209,18 @@ def ssv_path(system: System) -> str:
 
 def system_parameters(system: System) -> dict[str, float | int | bool]:
     """The system's one parameter set: every component's bound values, named COMPONENT.VARIABLE."""
-    return {f"{c.name}.{n}": v for c in system.components for n, v in c.parameters.items()}
+    return {f"{c.name}.{n}": v for c in system.components for n, v in bound_values(c).items()}
 
 
-def ssv_text(system: System) -> str:
-    """The system's parameter set as an SSP 1.0 .ssv file (ssv:ParameterSet named after it)."""
-    root = _parameter_set(None, system.name, system_parameters(system))
+def ssv_text(system: System, preset: str | None = None) -> str:
+    """The system's parameter set (or its named set `preset`) as an SSP 1.0 .ssv file
+    (ssv:ParameterSet named after the system, or the preset; names COMPONENT.VARIABLE)."""
+    if preset is None:
+        root = _parameter_set(None, system.name, system_parameters(system))
+    else:
+        sets = system.parameter_sets[preset]
+        root = _parameter_set(None, preset, {f"{c.name}.{n}": v for c in system.components
+                                             for n, v in bound_values(c, sets.get(c.name, {})).items()})
     ET.indent(root)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -209,7 +248,12 @@ def ssd_text(system: System) -> str:
         if c.parameters:
             pb = ET.SubElement(ET.SubElement(comp, _q("ssd", "ParameterBindings")),
                                _q("ssd", "ParameterBinding"))
-            _parameter_set(ET.SubElement(pb, _q("ssd", "ParameterValues")), system.name, c.parameters)
+            _parameter_set(ET.SubElement(pb, _q("ssd", "ParameterValues")), system.name, bound_values(c))
+        for pname, sets in system.parameter_sets.items():   # after the system's own: libcosim's
+            if sets.get(c.name):                            # default is a component's first set
+                pb = ET.SubElement(comp.find("ssd:ParameterBindings", NS), _q("ssd", "ParameterBinding"))
+                _parameter_set(ET.SubElement(pb, _q("ssd", "ParameterValues")), pname,
+                               bound_values(c, sets[c.name]))
     connections = ET.SubElement(sysel, _q("ssd", "Connections"))
     for a, ca_, b, cb in system.connections:
         ET.SubElement(connections, _q("ssd", "Connection"),
@@ -246,9 +290,56 @@ def write_ssp(system: System, out_dir: str | Path, replace: bool = True) -> Path
         z.writestr(SSD_NAME, ssd_text(system))
         if any(c.parameters for c in system.components):
             z.writestr(ssv_path(system), ssv_text(system))
+        for pname in system.parameter_sets:
+            z.writestr(preset_path(pname), ssv_text(system, pname))
         for fmu in sorted({c.fmu for c in system.components}):
-            z.write(fmu, f"resources/{fmu.name}")
+            users = [c for c in system.components if c.fmu == fmu]
+            if len(users) == 1 and users[0].parameters:
+                z.writestr(f"resources/{fmu.name}", fmu_with_start_values(fmu, bound_values(users[0])))
+            else:   # (two components, two sets of values: the FMU's own start values)
+                z.write(fmu, f"resources/{fmu.name}")
     return path
+
+
+START_VALUES = "resources/start_values.txt"   # what the FMU reads at instantiation (fmi2_shared.inc)
+
+
+def fmu_with_start_values(fmu: Path, values: dict[str, float | int | bool]) -> bytes:
+    """The FMU (its bytes) with `values` (NAME -> value) as its start values: written to
+    resources/start_values.txt, which the package's FMI 2 FMUs apply at instantiation and
+    reset, and into modelDescription.xml's start attributes (a start-state parameter's state
+    too), so an importer that applies no parameter set still runs the system's values."""
+    import io
+
+    from pvpdw_cosim.simulate import read_fmu
+    types = {v.name: v.type for v in read_fmu(Path(fmu)).modelVariables}
+    # what the FMU reads: Reals and Booleans (a value of another type is structure_problems')
+    values = {n: v for n, v in values.items() if types.get(n) == ("Boolean" if isinstance(v, bool) else "Real")}
+    states = {p: s for s, p in start_parameters(fmu).items()}
+    described = {**values, **{states[n]: v for n, v in values.items() if n in states}}
+    lines = [f"{n} {_fmt(v)[1]}" for n, v in values.items()]
+    buf = io.BytesIO()
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as out:
+        for info in src.infolist():
+            if info.filename == START_VALUES:
+                continue
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                data = _described_starts(data, described)
+            out.writestr(info, data)
+        out.writestr(START_VALUES, "# the system's values (pvpdw_cosim.systems.ssp)\n" + "\n".join(lines) + "\n")
+    return buf.getvalue()
+
+
+def _described_starts(xml: bytes, values: dict) -> bytes:
+    """modelDescription.xml with the start attribute of each variable in `values` replaced."""
+    root = ET.fromstring(xml)
+    for sv in root.iter("ScalarVariable"):
+        if sv.get("name") in values:
+            for typed in sv:
+                if "start" in typed.attrib:
+                    typed.set("start", _fmt(values[sv.get("name")])[1])
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")).encode()
 
 
 # ---------------------------------------------------------------------------- reading
@@ -362,6 +453,7 @@ class SspFile:
         if sysel is None:
             raise DataError(f"{self.path}: {SSD_NAME} has no ssd:System")
         comps = []
+        named: dict[str, dict[str, dict]] = {}
         for el in sysel.findall("ssd:Elements/ssd:Component", NS):
             name, source = _required(el, ("name", "source"), self.path, "a component")
             if name in {c.name for c in comps}:
@@ -378,16 +470,35 @@ class SspFile:
                 types = [t.tag.split("}")[1] for t in c if t.tag.startswith(f"{{{SSC}}}")]
                 connectors[cname] = (c.get("kind") or "", types[0] if types else "")
             values: dict[str, float | int | bool] = {}
-            for pset in el.findall("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
-                                   "ssv:ParameterSet", NS):
-                for pname, value in self._parameters(pset, f"of {name}").items():
-                    if pname in values:
-                        raise DataError(f"{self.path}: parameter {pname} of {name} is bound twice")
-                    values[pname] = value
+            for k, pset in enumerate(el.findall("ssd:ParameterBindings/ssd:ParameterBinding/"
+                                                "ssd:ParameterValues/ssv:ParameterSet", NS)):
+                own = self._parameters(pset, f"of {name}")
+                if k == 0:   # a component's first set is its part of the system's set
+                    values = own
+                    continue
+                sname = pset.get("name") or ""
+                if name in named.setdefault(sname, {}):
+                    raise DataError(f"{self.path}: component {name} binds the parameter set {sname!r} twice")
+                named[sname][name] = own
             comps.append(Component(name, fmu, values, connectors))
         if not comps:
             raise DataError(f"{self.path}: the system has no FMU component")
         self._system_set(sysel, {c.name: c for c in comps})
+        for c in comps:
+            c.parameters = self._start_state(c, c.parameters)
+            for sets in named.values():
+                if c.name in sets:
+                    sets[c.name] = self._start_state(c, sets[c.name])
+        self.preset_files = [f for f in (self.dir / preset_path(n) for n in named) if f.is_file()]
+        for f in self.preset_files:   # each must say what the components' copies say
+            pname = f.stem
+            given = self._parameters(self._root(f, preset_path(pname), "ssv", "ParameterSet"), f"of {pname}")
+            inline = {f"{c.name}.{n}": v for c in comps for n, v in
+                      bound_values(c, named[pname].get(c.name, {})).items()}
+            if given != inline:
+                diff = sorted(set(given.items()) ^ set(inline.items()))[0][0]
+                raise DataError(f"{self.path}: {preset_path(pname)} and the components' copies of the "
+                                f"parameter set {pname!r} differ (at {diff})")
         conns = []
         for c in sysel.findall("ssd:Connections/ssd:Connection", NS):
             conns.append(tuple(_required(c, ("startElement", "startConnector", "endElement", "endConnector"),
@@ -405,7 +516,7 @@ class SspFile:
                 raise DataError(f"{self.path}: baseStepSize {text!r} is not a step size (a finite "
                                 "number of seconds > 0)") from None
         return System(sysel.get("name") or root.get("name") or self.path.stem, comps, conns,
-                      sysel.get("description") or "", h, self.path)
+                      sysel.get("description") or "", h, self.path, named)
 
     def _parameters(self, pset: ET.Element, whose: str) -> dict[str, float | int | bool]:
         """The values of one ssv:ParameterSet (NAME -> value); DataError names `whose`."""
@@ -446,6 +557,23 @@ class SspFile:
                         raise DataError(f"{self.path}: {full} = {value!r} in the system's parameter set, "
                                         f"{bound[var]!r} in the component's binding")
                     bound[var] = value
+
+    def _start_state(self, c: Component, values: dict) -> dict:
+        """`values` of component `c` with the start state bound through start-state
+        parameters named by the states (a state bound both ways must have one value)."""
+        try:
+            names = start_parameters(c.fmu)
+        except (DataError, InputError) as e:
+            raise DataError(f"{self.path}: component {c.name}: {str(e).replace(str(c.fmu), c.fmu.name)}") from None
+        values = dict(values)
+        for state, param in names.items():
+            if param in values:
+                value = values.pop(param)
+                if state in values and values[state] != value:
+                    raise DataError(f"{self.path}: component {c.name}: {param} = {value!r} but "
+                                    f"{state} = {values[state]!r} (both set the start state)")
+                values[state] = value
+        return values
 
     def close(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
@@ -530,5 +658,6 @@ def check(path: str | Path) -> list[str]:
     """All problems of an .ssp archive: schema (the .ssd, then each .ssv), then structure; []
     if none (DataError if it cannot be read at all)."""
     with SspFile(path) as f:
-        ssv = [p for s in f.parameter_files for p in schema_problems(s, "SystemStructureParameterValues.xsd")]
+        ssv = [p for s in f.parameter_files + f.preset_files
+               for p in schema_problems(s, "SystemStructureParameterValues.xsd")]
         return schema_problems(f.dir / SSD_NAME) + ssv + structure_problems(f.system)
