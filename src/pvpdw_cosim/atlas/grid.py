@@ -21,6 +21,8 @@ from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.params import convert
 from pvpdw_cosim.simulate import DEFAULT_TOL
 
+from .cells import COORDINATES, check_cell, check_coordinate
+
 MAX_VALUES = 100_000   # per axis: far beyond any map one would compute
 MAX_CELLS = 10_000_000  # a grid's total: its store's template alone is gigabytes beyond
 LARGE_CELLS = 250_000   # above this a map must be asked for as large (hours of work)
@@ -34,9 +36,9 @@ class Axis:
     values: tuple[float, ...]
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or self.name not in parameters.robot_names():
-            raise InputError(f"a grid axis is a robot parameter ({', '.join(parameters.robot_names())}), "
-                             f"got {self.name!r:.40}")
+        if not isinstance(self.name, str) or self.name not in (*parameters.robot_names(), *COORDINATES):
+            raise InputError(f"a grid axis is a robot parameter ({', '.join(parameters.robot_names())}) "
+                             f"or a cell coordinate ({', '.join(COORDINATES)}), got {self.name!r:.40}")
         try:
             values = tuple(float(v) for v in self.values)
         except (TypeError, ValueError):
@@ -62,13 +64,16 @@ def _round(x: float) -> float:
     return round(x, 12) + 0.0
 
 
-def parse_axis(text: str) -> Axis:
-    """'l_T=-0.3:0.5:100' or 'R=0.3,0.35,0.4' -> Axis (checked; InputError otherwise)."""
+def parse_axis(text: str, coordinates: Sequence[str] = ()) -> Axis:
+    """'l_T=-0.3:0.5:100' or 'R=0.3,0.35,0.4' -> Axis (checked; InputError otherwise).
+    `coordinates`: the cell kind's coordinates (atlas.cells), mapped instead of parameters."""
     name, sep, spec = str(text).partition("=")
     name, spec = name.strip(), spec.strip()
     if not sep or not name or not spec:
         raise InputError(f"--grid expects NAME=START:STOP:N or NAME=V1,V2,..., got {text!r}")
-    if name not in parameters.robot_names():
+    if coordinates and name not in coordinates:
+        raise InputError(f"--grid {name}: not a coordinate of this map ({', '.join(coordinates)})")
+    if not coordinates and name not in parameters.robot_names():
         parameters.variable(name)   # an unknown name: the parameters' own message
         raise InputError(f"--grid {name}: only robot parameters can be mapped "
                          f"({', '.join(parameters.robot_names())}); give settings as options")
@@ -98,7 +103,7 @@ def parse_axis(text: str) -> Axis:
     if len(values) > MAX_VALUES:
         raise InputError(f"--grid {name}={spec}: {len(values)} values, more than {MAX_VALUES}")
     for v in (min(values), max(values)):   # a parameter's range is an interval: the ends suffice
-        parameters.convert(name, v)
+        check_coordinate(name, v) if coordinates else parameters.convert(name, v)
     return Axis(name, tuple(float(v) for v in values))
 
 
@@ -127,8 +132,11 @@ class Settings:
     max_transient: int = 300        # cap of the transient (early) / the transient (fixed)
     record: int = 32                # steps classified after a transient that did not settle
     record_cycles: int = 2          # cycles recorded after an early-settled transient
+    cell: Mapping | None = None     # another cell kind's definition (atlas.cells); None: the gait
 
     def __post_init__(self) -> None:
+        if self.cell is not None:
+            object.__setattr__(self, "cell", check_cell(self.cell))
         for name in ("tol", "period_tol", "settle_tol"):
             x = getattr(self, name)
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not (math.isfinite(x) and x > 0):
@@ -137,6 +145,8 @@ class Settings:
         convert("tol", self.tol)   # the FMU's own range for its solver tolerance
         if not isinstance(self.early, bool):
             raise InputError(f"early must be True or False, got {self.early!r}")
+        if self.cell is not None and not self.early:
+            raise InputError("a basin's cells settle early: no fixed transient")
         for name, least in (("max_transient", 0), ("record", 2), ("record_cycles", 2)):
             x = getattr(self, name)
             if isinstance(x, bool) or not isinstance(x, int) or x < least:
@@ -154,7 +164,13 @@ class Settings:
         return self.max_transient + max(self.record, (self.record_cycles + 1) * MAX_PERIOD)
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return {k: getattr(self, k) for k in self.__dataclass_fields__
+                if k != "cell" or self.cell is not None}   # a gait atlas's as before cell kinds
+
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        """The grid coordinates of the cell kind (none for the gait cell: parameters)."""
+        return () if self.cell is None else COORDINATES
 
 
 @dataclass(frozen=True)
@@ -177,6 +193,11 @@ class Grid:
         if self.along is not None and not isinstance(self.along, str):
             raise InputError(f"along must be a parameter name, got {self.along!r:.80}")
         names = [a.name for a in self.axes]
+        coords = self.settings.coordinates
+        odd = next((n for n in names if (n in coords) != bool(coords)), None)
+        if odd:
+            raise InputError(f"--grid {odd}: " + (f"not a coordinate of this map ({', '.join(coords)})"
+                             if coords else "a cell coordinate, not a robot parameter"))
         if len(self.axes) < 2:
             raise InputError(f"an atlas maps at least two parameters: give two or more --grid "
                              f"(got {len(self.axes)}; `pvpdw sweep` does one)")
@@ -199,13 +220,24 @@ class Grid:
             raise InputError(f"the grid has {cells} cells ({' x '.join(str(len(a)) for a in self.axes)}), "
                              f"more than an atlas holds ({MAX_CELLS}); map it in parts")
         # every range holds at each value; R < a + b is linear, so the box's corners suffice
-        for corner in itertools.product(*[(a.values[0], a.values[-1]) for a in self.axes]):
-            parameters.robot(self.fixed | dict(zip(names, corner, strict=True)))
+        for corner in self.corners():
+            parameters.robot(self.fixed | corner)
 
     # -------------------------------------------------------------- shape
     @property
     def names(self) -> list[str]:
         return [a.name for a in self.axes]
+
+    @property
+    def parameter_axes(self) -> tuple[Axis, ...]:
+        """The axes that are robot parameters (all but a cell kind's coordinates)."""
+        return tuple(a for a in self.axes if a.name not in self.settings.coordinates)
+
+    def corners(self) -> list[dict[str, float]]:
+        """The corners of the box of the parameter axes (one empty corner if there are none)."""
+        axes = self.parameter_axes
+        return [dict(zip([a.name for a in axes], c, strict=True))
+                for c in itertools.product(*[(a.values[0], a.values[-1]) for a in axes])]
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -253,7 +285,7 @@ class Grid:
 
     def robot_params(self) -> dict[str, float | bool]:
         """Every robot parameter at the grid's first cell (the grid axes vary from it)."""
-        return parameters.robot(self.fixed | {a.name: a.values[0] for a in self.axes})
+        return parameters.robot(self.fixed | {a.name: a.values[0] for a in self.parameter_axes})
 
     def to_dict(self) -> dict:
         return {"axes": {a.name: list(a.values) for a in self.axes}, "along": self.along,
@@ -275,6 +307,7 @@ def parse_grid(grids: Iterable[str] | None, sets: Iterable[str] | None = None,
     for name, texts in (("--grid", grids), ("--set", sets)):
         if texts is not None and (isinstance(texts, (str, bytes)) or not isinstance(texts, Iterable)):
             raise InputError(f"{name} takes a list of texts, got {texts!r:.60}")
-    axes = tuple(parse_axis(g) for g in grids or [])
+    settings = settings or Settings()
+    axes = tuple(parse_axis(g, settings.coordinates) for g in grids or [])
     fixed = parameters.parse_assignments(sets, "--set")
-    return Grid(axes, fixed, along, settings or Settings())
+    return Grid(axes, fixed, along, settings)

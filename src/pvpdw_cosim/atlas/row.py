@@ -22,10 +22,12 @@ from typing import Any
 import numpy as np
 
 from pvpdw_cosim.cycle import cycle_values, not_a_gait
+from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.params import robot
 from pvpdw_cosim.steady.gait import settle
 from pvpdw_cosim.steady.period import MAX_PERIOD, detect_period
 
+from .cells import extra_scalars, start_state
 from .grid import Settings
 from .settle import Settler
 
@@ -89,14 +91,28 @@ def _result(p: Mapping[str, float], steps: list[dict], period: int | None, sprea
 
 def compute_cell(sim, params: Mapping[str, float], start: Sequence[float], settings: Settings,
                  fixed: bool = False) -> dict:
-    """The gait at `params` from post-impact state `start`.
+    """The gait at `params` from post-impact state `start`; a cell of another kind
+    (`settings.cell`, atlas.cells) takes its start from `params` instead."""
+    if settings.cell is not None:
+        from .cells import compute_cell as kind_cell
+        return kind_cell(sim, params, settings)
+    return walk(sim, params, start, settings, fixed)
+
+
+def walk(sim, params: Mapping[str, float], start: Sequence[float], settings: Settings,
+         fixed: bool = False, schedule=None, keep_states: bool = False) -> dict:
+    """The gait at robot parameters `params` from post-impact state `start`.
 
     Early settling unless `fixed` or `settings.early` is false: then the sweep's fixed
     transient of `max_transient` steps and `record` recorded steps (steady.gait.settle).
+    `schedule`: the per-step inputs (Simulator.run; early settling only); `keep_states`:
+    the result holds the post-impact states of the run under "states" (not stored).
     """
     t0 = time.perf_counter()
     p = robot(params)
     s = settings
+    if (fixed or not s.early) and (schedule is not None or keep_states):
+        raise InputError("a cell with a schedule or its states kept settles early (no fixed transient)")
     if fixed or not s.early:
         g = settle(sim, p, start, s.max_transient, s.record, s.tol, s.period_tol)
         return _result(p, g.steps, g.period, g.spread, g.fell, g.reason, g.n_steps,
@@ -104,16 +120,20 @@ def compute_cell(sim, params: Mapping[str, float], start: Sequence[float], setti
     rule = Settler(s.settle_tol, s.max_transient, s.record, s.record_cycles)
     # the rule stops the run; the bound leaves room for the cycles after a late settling
     bound = s.max_transient + max(s.record, (s.record_cycles + 1) * MAX_PERIOD)
-    r = sim.run(n_steps=bound, state=start, params=p, tol=s.tol, stop=rule)
+    r = sim.run(n_steps=bound, state=start, params=p, tol=s.tol, stop=rule, schedule=schedule)
     rhs = int(_counters(sim)[0])
     n = len(r.steps)
     if r.fell:
-        return _result(p, r.steps, None, math.inf, True, r.reason, n, rule.transient, (), rhs,
-                       time.perf_counter() - t0)
-    recorded = r.steps[rule.transient:]
-    period, spread = detect_period([x["state_plus"] for x in recorded], s.period_tol)
-    return _result(p, recorded, period, spread, False, None, n, rule.transient,
-                   r.steps[-1]["state_plus"], rhs, time.perf_counter() - t0)
+        out = _result(p, r.steps, None, math.inf, True, r.reason, n, rule.transient, (), rhs,
+                      time.perf_counter() - t0)
+    else:
+        recorded = r.steps[rule.transient:]
+        period, spread = detect_period([x["state_plus"] for x in recorded], s.period_tol)
+        out = _result(p, recorded, period, spread, False, None, n, rule.transient,
+                      r.steps[-1]["state_plus"], rhs, time.perf_counter() - t0)
+    if keep_states:
+        out["states"] = [x["state_plus"] for x in r.steps]
+    return out
 
 
 def carry(cell: Mapping, start: Sequence[float]) -> tuple[float, ...]:
@@ -127,7 +147,7 @@ def compute_seed(sim, params: Mapping[str, float], start: Sequence[float], setti
                  fixed: bool = False) -> dict:
     """A row's first cell, from the state carried down the chain of first cells; returns
     {"start", "cell", "carry"} (carry: where the next row's first cell starts)."""
-    start = tuple(float(v) for v in start)
+    start = tuple(float(v) for v in start) if settings.cell is None else start_state(params, settings.cell)
     cell = compute_cell(sim, params, start, settings, fixed)
     return {"start": start, "cell": cell, "carry": carry(cell, start)}
 
@@ -143,7 +163,7 @@ def compute_row(sim, row_params: Mapping[str, float], along: str, values: Sequen
         state = carry(cell, state)
         cells.append(cell)
     out: dict[str, Any] = {"start": np.array(seed["start"], dtype=float)}
-    for key, dtype in SCALARS.items():
+    for key, dtype in (SCALARS | extra_scalars(settings.cell)).items():
         out[key] = np.array([c[key] for c in cells], dtype=dtype)
     out["alpha"] = np.array([c["alpha"] for c in cells])
     out["state"] = np.array([c["state"] for c in cells])

@@ -32,7 +32,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
-import itertools
 import logging
 import os
 import socket
@@ -106,9 +105,8 @@ def check_fmu(grid: Grid, fmu_path: str | Path, state: Sequence[float]) -> None:
     (y_hip_min above the leg, ...), which are linear, so the corners suffice."""
     from pvpdw_cosim.simulate import Simulator
     with Simulator(fmu_path) as sim:
-        for corner in itertools.product(*[(a.values[0], a.values[-1]) for a in grid.axes]):
-            sim.start(state, dict(grid.fixed) | dict(zip(grid.names, corner, strict=True)),
-                      grid.settings.tol)
+        for corner in grid.corners():
+            sim.start(state, dict(grid.fixed) | corner, grid.settings.tol)
 
 
 # ---------------------------------------------------------------------------- the plan

@@ -46,6 +46,7 @@ from pvpdw_cosim.params import STATES
 from pvpdw_cosim.records import replacing, versions, write_json_atomic
 from pvpdw_cosim.steady.period import MAX_PERIOD
 
+from .cells import COORDINATES, EXTRA, extra_scalars
 from .grid import Grid
 from .row import REASON_CHARS, SCALARS, Code
 
@@ -57,7 +58,20 @@ NOT_DONE = int(Code.NOT_DONE)
 # variables that hold timings, not results (the digests include the timings' chunks)
 TIMING = ("elapsed", "checksum")
 CELL_VARS = (*SCALARS, "alpha", "state", "fall_reason")
+CLASS_VARS = ("period", "attractor")   # variables holding a row.Code class
+EXTRA_VARS = tuple(name for extra in EXTRA.values() for name in extra)   # of the cell kinds
 CHECKED = (*CELL_VARS, "start")   # a row's chunks, each with its digest in `checksum`
+
+
+def cell_vars(grid: Grid) -> tuple[str, ...]:
+    """The per-cell variables of `grid`'s store: CELL_VARS and those of its cell kind (whose
+    coordinates may take a variable's name: a basin's `alpha` axis)."""
+    return (*(v for v in CELL_VARS if v not in grid.names), *extra_scalars(grid.settings.cell))
+
+
+def checked(grid: Grid) -> tuple[str, ...]:
+    """A row's chunks of `grid`'s store, in the order of their digests in `checksum`."""
+    return (*cell_vars(grid), "start")
 ROW_VARS = ("start", "checksum", "done")
 COORDS = ("step", "component", "chunk")
 MATCH_KEYS = ("format", "grid", "grid_parameters", "params", "origin")
@@ -138,13 +152,17 @@ def _layout(grid: Grid) -> dict[str, tuple[tuple[str, ...], tuple[int, ...], tup
     rdims = tuple(a.name for a in grid.row_axes)
     rshape = tuple(len(a) for a in grid.row_axes)
     cell_chunks = tuple(n if name == grid.along else 1 for name, n in zip(dims, shape, strict=True))
-    out = {key: (dims, shape, cell_chunks, np.dtype(dt)) for key, dt in SCALARS.items()}
-    out["alpha"] = (dims + ("step",), shape + (MAX_PERIOD,), cell_chunks + (MAX_PERIOD,), np.dtype(float))
+    out = {key: (dims, shape, cell_chunks, np.dtype(dt))
+           for key, dt in (SCALARS | extra_scalars(grid.settings.cell)).items()}
+    if "alpha" not in dims:   # a basin's section coordinate alpha replaces the cycle's alphas
+        out["alpha"] = (dims + ("step",), shape + (MAX_PERIOD,), cell_chunks + (MAX_PERIOD,),
+                        np.dtype(float))
     out["state"] = (dims + ("component",), shape + (4,), cell_chunks + (4,), np.dtype(float))
     out["fall_reason"] = (dims, shape, cell_chunks, np.dtype(f"<U{REASON_CHARS}"))
     ones = (1,) * len(rshape)
     out["start"] = (rdims + ("component",), rshape + (4,), ones + (4,), np.dtype(float))
-    out["checksum"] = (rdims + ("chunk",), rshape + (len(CHECKED),), ones + (len(CHECKED),),
+    n = len(checked(grid))
+    out["checksum"] = (rdims + ("chunk",), rshape + (n,), ones + (n,),
                        np.dtype(np.uint64))
     out["done"] = (rdims, rshape, ones, np.dtype(np.uint8))
     return out
@@ -157,21 +175,24 @@ def _template(grid: Grid, meta: Mapping):
     data: dict[str, Any] = {}
     enc: dict[str, dict] = {}
     for name, (dims, shape, chunks, dtype) in _layout(grid).items():
-        fill = NOT_DONE if name == "period" else "" if dtype.kind == "U" else \
+        fill = NOT_DONE if name in CLASS_VARS else "" if dtype.kind == "U" else \
             np.nan if dtype.kind == "f" else 0
         data[name] = (dims, da.full(shape, fill, dtype=dtype, chunks=chunks))
         enc[name] = {"chunks": chunks}
-    enc["period"]["_FillValue"] = NOT_DONE   # a cell of a row not written reads as not computed
+    for name in CLASS_VARS:
+        if name in enc:   # a cell of a row not written reads as not computed
+            enc[name]["_FillValue"] = NOT_DONE
     coords = {a.name: (a.name, np.array(a.values)) for a in grid.axes}
     coords["step"] = ("step", np.arange(MAX_PERIOD, dtype=np.int8))
     coords["component"] = ("component", np.array(STATES, dtype="<U8"))
-    coords["chunk"] = ("chunk", np.array(CHECKED, dtype="<U16"))
+    coords["chunk"] = ("chunk", np.array(checked(grid), dtype="<U16"))
     ds = xr.Dataset(data, coords=coords, attrs=dict(meta))
     ds["period"].attrs["meaning"] = ("k: period-k gait (1..16); 0: aperiodic; -1: fall; -2: not computed; "
                                      "-3: no gait (at rest or dying out, reason in fall_reason)")
     for name, unit in (("speed", "m/s"), ("step_period", "s"), ("dX", "m"), ("cycle_time", "s"),
                        ("alpha", "rad"), ("elapsed", "s")):
-        ds[name].attrs["units"] = unit
+        if name in ds.data_vars:
+            ds[name].attrs["units"] = unit
     return ds, enc
 
 
@@ -216,7 +237,7 @@ def interrupted(path: str | Path) -> bool:
         return False   # a foreign or older store: never cleared
     if any(p.name not in (".zarray", ".zattrs") for p in (path / "done").glob("*")):
         return False   # a row is marked done: no creation leaves that
-    names = {*CELL_VARS, *ROW_VARS, *COORDS, *STATES}
+    names = {*CELL_VARS, *ROW_VARS, *COORDS, *STATES, *COORDINATES, *EXTRA_VARS}
     for p in path.iterdir():
         if p.name in (LOCK, ".zgroup", ".zattrs", ".zmetadata") or p.name.startswith(".pvpdw-atlas"):
             continue
@@ -365,7 +386,7 @@ class Store:
         sums = self._per_row("checksum", problems)
         for row in zip(*np.nonzero(done), strict=True):
             row = tuple(int(i) for i in row)
-            for k, name in enumerate(CHECKED):
+            for k, name in enumerate(checked(self.grid)):
                 f = self._chunk(name, row)
                 try:
                     ok = _digest(f.read_bytes()) == int(sums[row][k])
@@ -403,10 +424,10 @@ class Store:
         it = iter(row)
         sel = tuple(slice(None) if i == self._along else next(it) for i in range(len(self.grid.axes)))
         try:
-            for name in CELL_VARS:
+            for name in cell_vars(self.grid):
                 self.arrays[name][sel] = result[name]
             self.arrays["start"][row] = result["start"]
-            sums = [_digest(self._chunk(name, row).read_bytes()) for name in CHECKED]
+            sums = [_digest(self._chunk(name, row).read_bytes()) for name in checked(self.grid)]
             self.arrays["checksum"][row] = np.array(sums, dtype=np.uint64)
             self.arrays["done"][row] = 1
         except OSError as e:
@@ -463,21 +484,31 @@ def load(path: str | Path, damaged: str = "refuse"):
         raise DataError(f"{path}: cannot read the atlas store ({e})") from None
     grid = store.grid
     mask = xr.DataArray(done, dims=[a.name for a in grid.row_axes])
-    ds["period"] = ds["period"].where(mask, NOT_DONE).astype(np.int8)
+    for name in CLASS_VARS:
+        if name in ds:
+            ds[name] = ds[name].where(mask, NOT_DONE).astype(np.int8)
     ds["done"] = mask.astype(np.uint8)
     ds.attrs["grid_parameters"], ds.attrs["along"] = grid.names, grid.along
     return ds
 
 
+def class_label(code: int) -> str:
+    """'period k', 'aperiodic', 'fall', 'no gait' or 'not computed' for a class code."""
+    labels = {int(Code.APERIODIC): "aperiodic", int(Code.FALL): "fall", int(Code.NO_GAIT): "no gait",
+              NOT_DONE: "not computed"}
+    return labels.get(int(code), f"period {int(code)}")
+
+
 def summarize(names: list[str], period: np.ndarray, steps: np.ndarray, done: np.ndarray) -> dict:
-    """What an atlas holds: cells per class, steps simulated (per class and in all)."""
+    """What an atlas holds: cells per class (and their fraction of the cells computed: for a
+    basin, the basin fraction of each attractor), steps simulated (per class and in all)."""
     computed = period != NOT_DONE
     classes = {}
-    labels = {int(Code.APERIODIC): "aperiodic", int(Code.FALL): "fall", int(Code.NO_GAIT): "no gait"}
     for code in sorted(set(period[computed].ravel().tolist()), key=lambda c: (c <= 0, abs(c))):
         m = period == code
-        classes[labels.get(code, f"period {code}")] = {
-            "cells": int(m.sum()), "steps_per_cell": round(float(steps[m].mean()), 1)}
+        classes[class_label(code)] = {
+            "cells": int(m.sum()), "fraction": int(m.sum()) / int(computed.sum()),
+            "steps_per_cell": round(float(steps[m].mean()), 1)}
     return {"shape": dict(zip(names, period.shape, strict=True)),
             "cells": int(period.size), "cells_computed": int(computed.sum()),
             "rows_done": int(done.sum()), "rows": int(done.size),

@@ -1,0 +1,147 @@
+"""Cell kinds besides the atlas's gait cell: the basin cell, walked from its grid point.
+
+An atlas cell (atlas.row) is the gait at one parameter set, its start carried along the row.
+A *basin* cell fixes the parameters and takes its start from the grid: the axes are
+coordinates of the post-impact section theta2 = -theta1 (model/CONVENTIONS.md; the section of
+the collocation and of the step-to-step controller's state s = (theta1, dtheta1, dtheta2)):
+
+    alpha    = -theta1 = theta2 just after a heel strike (rad), the alpha_prev of the step
+    dtheta1, dtheta2   the rates just after it (rad/s)
+
+so a grid point is the post-impact state (-alpha, alpha, dtheta1, dtheta2). The coordinates
+not on the grid take the values in the kind's `section` (the gait the cells should reach).
+A cell walks as an atlas cell does (early settling, the same classes, atlas.row.Code) and
+adds `attractor` (the class of the attractor reached: period k, 0 aperiodic, -1 fall, -3 no
+gait) and `steps_to_settle` (the first step from which every post-impact state lies within
+`period_tol` of the attractor's cycle; 0 on the cycle itself, -1 if no cycle is reached).
+
+The kind is `Settings.cell`, plain JSON data, so it is stored with the grid, compared on
+resume and sent with each task: {"kind": "basin", "period": k of the gait to reach,
+"section": {coordinate: value},
+"controller": None or {"name": "stepcontrol", "K": [3], "s_star": [3], "dphi_max": x}}.
+With the step-to-step controller (systems.stepcontrol), dphi = clip(-K (s - s_star)) of the
+FMU's own law (model/controllers.step_control_law) is set just after each heel strike from
+its post-impact state and held over the step: the ideal step-to-step loop the gain is
+designed for, without a co-simulation master's communication delay.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from pvpdw_cosim.errors import InputError
+
+SECTION = ("alpha", "dtheta1", "dtheta2")
+COORDINATES = SECTION            # every grid coordinate a cell kind defines
+KINDS = ("basin",)
+CONTROLLERS = ("none", "stepcontrol")
+EXTRA = {"basin": {"attractor": np.int8, "steps_to_settle": np.int32}}
+NEVER = -1                       # steps_to_settle of a cell that reaches no cycle
+PLUS = ("theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
+
+
+def section_state(alpha: float, dtheta1: float, dtheta2: float) -> tuple[float, float, float, float]:
+    """The post-impact state (theta1, theta2, dtheta1, dtheta2) of a section point."""
+    return (-float(alpha), float(alpha), float(dtheta1), float(dtheta2))
+
+
+def section_point(state: Sequence[float]) -> dict[str, float]:
+    """The section coordinates of a post-impact state on the section (theta2 = -theta1)."""
+    th1, _, w1, w2 = (float(v) for v in state)
+    return {"alpha": -th1, "dtheta1": w1, "dtheta2": w2}
+
+
+def check_coordinate(name: str, value: float) -> None:
+    """A section coordinate's value: finite, |alpha| < pi/2 (InputError otherwise)."""
+    if not math.isfinite(value):
+        raise InputError(f"--grid {name}: {value!r} is not a finite number")
+    if name == "alpha" and not abs(value) < math.pi / 2:
+        raise InputError(f"--grid alpha: {value:g} rad is not a leg angle (|alpha| < pi/2)")
+
+
+def check_cell(cell: Any) -> dict:
+    """A cell kind's definition, checked (InputError naming the problem)."""
+    if not isinstance(cell, Mapping) or cell.get("kind") not in KINDS:
+        raise InputError(f"a cell kind is a mapping with kind one of {', '.join(KINDS)}, got {cell!r:.80}")
+    section = cell.get("section")
+    if not isinstance(section, Mapping) or sorted(section) != sorted(SECTION):
+        raise InputError(f"a basin cell's section gives {', '.join(SECTION)}, got {section!r:.80}")
+    for name, v in section.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"section {name} must be a number, got {v!r:.40}")
+        check_coordinate(name, float(v))
+    ctrl = cell.get("controller")
+    if ctrl is not None:
+        if not isinstance(ctrl, Mapping) or ctrl.get("name") != "stepcontrol":
+            raise InputError(f"a basin's controller is None or the step-to-step one, got {ctrl!r:.80}")
+        for key, n in (("K", 3), ("s_star", 3)):
+            v = np.asarray(ctrl.get(key, ()), dtype=float)
+            if v.shape != (n,) or not np.all(np.isfinite(v)):
+                raise InputError(f"the controller's {key} is {n} finite numbers, got {ctrl.get(key)!r:.60}")
+        from pvpdw_cosim.systems.stepcontrol import check_dphi_max
+        check_dphi_max(ctrl.get("dphi_max"))
+    period = cell.get("period")
+    if isinstance(period, bool) or not isinstance(period, int) or period < 1:
+        raise InputError(f"a basin cell's period (of the gait to reach) is a whole number >= 1, got {period!r:.40}")
+    return {"kind": cell["kind"], "period": period, "section": {k: float(section[k]) for k in SECTION},
+            "controller": None if ctrl is None else
+            {"name": "stepcontrol", "K": [float(x) for x in ctrl["K"]],
+             "s_star": [float(x) for x in ctrl["s_star"]], "dphi_max": float(ctrl["dphi_max"])}}
+
+
+def extra_scalars(cell: Mapping | None) -> dict[str, Any]:
+    """The per-cell variables a kind adds to the atlas's (none for the gait cell)."""
+    return {} if cell is None else EXTRA[cell["kind"]]
+
+
+def steps_to_settle(states: Sequence[Sequence[float]], cycle: Sequence[Sequence[float]],
+                    eps: float) -> int:
+    """The first index i from which every state lies within `eps` (max norm) of a point of
+    `cycle`; NEVER when the last does not."""
+    x = np.asarray(states, dtype=float)
+    c = np.asarray(cycle, dtype=float)
+    d = np.abs(x[:, None, :] - c[None, :, :]).max(axis=2).min(axis=1)
+    far = np.flatnonzero(d > eps)
+    if far.size and far[-1] == len(x) - 1:
+        return NEVER
+    return int(far[-1]) + 1 if far.size else 0
+
+
+def step_control(sim, start: Sequence[float], ctrl: Mapping):
+    """The per-step schedule of the step-to-step loop: step k's dphi from the post-impact
+    state that begins it (the start for k = 0, the FMU's outputs after strike k)."""
+    import casadi as ca
+
+    from pvpdw_cosim.model.controllers import step_control_law
+    K, s_star, bound = ca.DM(ctrl["K"]), ca.DM(ctrl["s_star"]), float(ctrl["dphi_max"])
+
+    def schedule(k: int) -> dict[str, float]:
+        x = start if k == 0 else sim.get(PLUS)
+        s = ca.DM([x[0], x[2], x[3]])
+        return {"dphi": float(step_control_law(s, s_star, K, bound)[0])}
+    return schedule
+
+
+def start_state(params: Mapping[str, float], cell: Mapping) -> tuple[float, float, float, float]:
+    """Where a basin cell starts: its grid coordinates in `params`, the others the section's."""
+    return section_state(**(dict(cell["section"]) | {k: float(v) for k, v in params.items() if k in SECTION}))
+
+
+def compute_cell(sim, params: Mapping[str, float], settings) -> dict:
+    """A basin cell: `params` holds the robot's parameters and the cell's grid coordinates."""
+    from .row import walk
+    cell = settings.cell
+    robot = {k: v for k, v in params.items() if k not in SECTION}
+    start = start_state(params, cell)
+    ctrl = cell.get("controller")
+    schedule = step_control(sim, start, ctrl) if ctrl else None
+    out = walk(sim, robot, start, settings, schedule=schedule, keep_states=True)
+    states = [start, *out.pop("states")]
+    code = int(out["period"])
+    out["attractor"] = code
+    out["steps_to_settle"] = steps_to_settle(states, states[-code:], settings.period_tol) \
+        if code > 0 else NEVER
+    return out
