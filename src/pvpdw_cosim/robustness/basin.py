@@ -96,12 +96,13 @@ def basin_grid(grids: Sequence[str], sets: Sequence[str] | None = None,
 
 def run_basin(grids: Sequence[str], out: str | Path, sets: Sequence[str] | None = None,
               params: Mapping[str, object] | None = None, controller: str = "none",
-              settings: Settings | None = None, **run) -> dict:
-    """Compute (or with resume=True complete) the basin map into the store `out`; keyword
-    arguments as for atlas.run.run_atlas. Returns {"reference", "summary", "run"}."""
+              settings: Settings | None = None, ref: Reference | None = None, **run) -> dict:
+    """Compute (or with resume=True complete) the basin map into the store `out` (`ref`: the
+    reference gait, if already known); keyword arguments as for atlas.run.run_atlas.
+    Returns {"reference", "summary", "run"}."""
     from pvpdw_cosim.atlas.run import run_atlas
     from pvpdw_cosim.atlas.store import Store
-    grid, ref = basin_grid(grids, sets, params, controller=controller, settings=settings)
+    grid, ref = basin_grid(grids, sets, params, ref, controller, settings)
     start = section_state(**grid.settings.cell["section"])
     s = run_atlas(grid, out, start=start, **run)
     summary = Store(out, writable=False).summary()
