@@ -30,3 +30,8 @@ pvpdw curve --kind validity --period 4 --params l_T,R --from l_T=0.335,R=0.3 --b
 pvpdw atlas-plot "$out/atlas-lT-R" --out "$out/atlas.png" \
     --curves "$out"/curves/{pd1,pd2,val4}/curve.json
 pvpdw system-study --out "$out"                          # systems_*.png, systems_study.json
+pvpdw basin --grid alpha=0.05:0.45:60 --grid dtheta1=0.1:1.3:60 --out "$out/basin-open" \
+    --quiet --json > "$out/basin-open.json"              # robustness-of-gaits.md, Basins
+pvpdw basin --grid alpha=0.05:0.45:60 --grid dtheta1=0.1:1.3:60 --controller stepcontrol \
+    --out "$out/basin-closed" --quiet --json > "$out/basin-closed.json"
+pvpdw basin-plot "$out/basin-open" "$out/basin-closed" --out "$out/basins.png"

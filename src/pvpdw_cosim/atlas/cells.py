@@ -130,9 +130,9 @@ def start_state(params: Mapping[str, float], cell: Mapping) -> tuple[float, floa
     return section_state(**(dict(cell["section"]) | {k: float(v) for k, v in params.items() if k in SECTION}))
 
 
-def compute_cell(sim, params: Mapping[str, float], settings) -> dict:
-    """A basin cell: `params` holds the robot's parameters and the cell's grid coordinates."""
-    from .row import walk
+def compute_cell(sim, params: Mapping[str, float], settings, walk) -> dict:
+    """A basin cell: `params` holds the robot's parameters and the cell's grid coordinates;
+    `walk` is atlas.row.walk (passed in: row imports this module)."""
     cell = settings.cell
     robot = {k: v for k, v in params.items() if k not in SECTION}
     start = start_state(params, cell)

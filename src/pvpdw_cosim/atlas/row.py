@@ -27,6 +27,7 @@ from pvpdw_cosim.params import robot
 from pvpdw_cosim.steady.gait import settle
 from pvpdw_cosim.steady.period import MAX_PERIOD, detect_period
 
+from .cells import compute_cell as kind_cell
 from .cells import extra_scalars, start_state
 from .grid import Settings
 from .settle import Settler
@@ -94,8 +95,7 @@ def compute_cell(sim, params: Mapping[str, float], start: Sequence[float], setti
     """The gait at `params` from post-impact state `start`; a cell of another kind
     (`settings.cell`, atlas.cells) takes its start from `params` instead."""
     if settings.cell is not None:
-        from .cells import compute_cell as kind_cell
-        return kind_cell(sim, params, settings)
+        return kind_cell(sim, params, settings, walk)
     return walk(sim, params, start, settings, fixed)
 
 
