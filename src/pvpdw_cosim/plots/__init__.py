@@ -10,6 +10,7 @@ changes no global state and works on a machine without a display.
     animate.py      a GIF of the biped walking
     bifurcation.py  branches of periodic gaits over a simulation sweep
     curves.py       bifurcation curves in a parameter plane (and over an atlas)
+    basin.py        basins of attraction on the post-impact section, side by side
 """
 from __future__ import annotations
 

@@ -5,6 +5,7 @@ gsn      Hobbelen & Wisse's gait sensitivity norm of a stable (k-period) gait, f
 limits   the largest single floor step down and up a gait survives, and the tolerated steps
          beyond the first failure
 terrain  rough terrain: one floor step per heel strike from a seeded generator
+basin    basins of attraction on the post-impact section, on the atlas's engine
 """
 from .gsn import fmu_gsn, linear_gsn, stable_gait
 from .limits import step_limits
