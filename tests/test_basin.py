@@ -7,10 +7,9 @@ whole, the LocalCluster map is the serial one, and bad grids are one clear line.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -118,26 +117,35 @@ def test_bad_grid_names_are_one_clear_error(capsys, tmp_path):
     assert not (tmp_path / "never-made").exists()
 
 
+def _walk_basin(grids, out, ref, fmu_path, tmp) -> None:
+    """The forked child of the kill test: its temporary files (the FMU's unzipped copy) go
+    to `tmp`, inside the test's folder, since a process killed with SIGKILL cannot clean up."""
+    import tempfile
+    tempfile.tempdir = str(tmp)
+    run_basin(grids, out, ref=ref, serial=True, progress=False, report=lambda s: None, fmu_path=fmu_path)
+
+
 def test_resume_after_kill_9_gives_the_same_store(tmp_path, maps, refs, fmu_path):
     """The open loop's map killed (SIGKILL) after some rows; a resume completes it into the
-    store the uninterrupted run made, bit for bit."""
+    store the uninterrupted run made, bit for bit. (The map runs in a forked child: it has the
+    reference gait and the imports already, as a second `pvpdw basin` would not.)"""
     grids = _grid_through(refs["none"].section)
-    args = ["basin", *[a for g in grids for a in ("--grid", g)], "--serial", "--quiet"]
-    killed = tmp_path / "killed"
-    env = os.environ | {"PVPDW_CACHE": str(Path(fmu_path).parent.parent)}
-    proc = subprocess.Popen([sys.executable, "-m", "pvpdw_cosim.cli", *args, "--out", str(killed)],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    killed, tmp = tmp_path / "killed", tmp_path / "tmp"
+    tmp.mkdir()
+    child = multiprocessing.get_context("fork").Process(
+        target=_walk_basin, args=(grids, killed, refs["none"], fmu_path, tmp))
+    child.start()
     try:
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and proc.poll() is None and _done(killed) < 2:
+        while time.monotonic() < deadline and child.is_alive() and _done(killed) < 2:
             time.sleep(0.01)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(10)
+        os.kill(child.pid, signal.SIGKILL)
+        child.join(10)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        if child.is_alive():
+            child.kill()
     rows_at_kill = _done(killed)
-    assert 2 <= rows_at_kill < 6, (rows_at_kill, proc.stderr.read().decode()[-500:])
+    assert 2 <= rows_at_kill < 6, rows_at_kill
     run_basin(grids, killed, ref=refs["none"], resume=True, serial=True, progress=False,
               report=lambda s: None, fmu_path=fmu_path)
     a, whole = load(killed), maps["none"][1]
