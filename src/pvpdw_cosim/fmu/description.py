@@ -19,7 +19,7 @@ UNITS: dict[str, dict[str, int]] = {
     "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2}, "m/s": {"m": 1, "s": -1},
     "m/s2": {"m": 1, "s": -2}, "kg.m2": {"kg": 1, "m": 2}, "N.m": {"kg": 1, "m": 2, "s": -2},
     "J": {"kg": 1, "m": 2, "s": -2}, "W": {"kg": 1, "m": 2, "s": -3},
-    "N.s": {"kg": 1, "m": 1, "s": -1}, "1": {},
+    "N.s": {"kg": 1, "m": 1, "s": -1}, "1": {}, "rad/J": {"rad": 1, "kg": -1, "m": -2, "s": 2},
 }
 
 LOG_CATEGORIES = BIPED.log_categories

@@ -5,6 +5,9 @@ pvpdw       the biped with pvpdw_on = false, driven by the PVPDW-law controller 
 stabilized  the biped with its own law, and the step-to-step controller FMU acting on its
             slope-angle offset (biped.step_count, theta1_plus, dtheta1_plus, dtheta2_plus ->
             stepcontrol; stepcontrol.dphi -> biped.dphi), gains for the given parameters
+energy      the biped with its own law and the energy-tracking controller FMU on its
+            slope-angle offset (biped.thetaH, E -> energytrack; energytrack.dphi -> biped.dphi),
+            the reference from the given parameters' gait (systems/energy_track.py)
 
 Both start the biped on the 1-period gait of the given parameters (its post-impact state is
 bound as the biped's start values). Each component declares its outputs and the inputs a
@@ -22,7 +25,7 @@ from pvpdw_cosim.systems import controllers
 from pvpdw_cosim.systems.ssp import Component, System, fmu_connectors
 from pvpdw_cosim.systems.ssp import step_size as checked_step
 
-SYSTEMS = ("pvpdw", "stabilized")
+SYSTEMS = ("pvpdw", "stabilized", "energy")
 PLANT = "biped"
 STEP_SIGNALS = ("step_count", "theta1_plus", "dtheta1_plus", "dtheta2_plus")
 
@@ -66,6 +69,11 @@ def make_system(name: str, overrides: Mapping[str, object] | None = None,
                  ("law", "u2", PLANT, "u2_ext")]
         desc = "The PVPDW biped driven by the PVPDW law as a controller FMU of its own"
         return _starts(System(name, [biped, law], conns, desc, h)), info
+    if name == "energy":
+        from pvpdw_cosim.systems.energy_track import parts
+        comps, conns = parts(over, gait.state_plus, _biped_values(over, gait.state_plus))
+        desc = "The PVPDW biped with the energy-tracking controller holding E on its gait's reference"
+        return _starts(System(name, comps, conns, desc, h)), info
     from pvpdw_cosim.systems.stepcontrol import design
     ctrl = design(over, dphi_max, gait=gait)
     info |= {"controller": ctrl.to_dict()}

@@ -33,9 +33,16 @@ STEP_CONTROL = FMUModel(
                 "until the next heel strike",
     log_categories=_LOGS, **_COMMON)
 
-MODELS = {"biped": BIPED, "pvpdw_law": PVPDW_LAW, "stepcontrol": STEP_CONTROL}
+ENERGY_TRACK = FMUModel(
+    identifier="pvpdw_energytrack", table_path=controllers.ENERGY_TRACK_TABLE,
+    functions=controllers.energy_track_functions,
+    description="Energy-tracking controller: dphi = dphi_max tanh(k_E (E_ref - E) / dphi_max) with "
+                "E_ref = E_star + M g tan(phi) Xhat(thetaH), for the biped's own PVPDW law",
+    log_categories=_LOGS, **_COMMON)
+
+MODELS = {"biped": BIPED, "pvpdw_law": PVPDW_LAW, "stepcontrol": STEP_CONTROL, "energytrack": ENERGY_TRACK}
 
 
 def fmu_path(name: str) -> Path:
-    """The cached FMU of `name` (biped, pvpdw_law, stepcontrol), built on first use."""
+    """The cached FMU of `name` (biped, pvpdw_law, stepcontrol, energytrack), built on first use."""
     return ensure_fmu(MODELS[name])
