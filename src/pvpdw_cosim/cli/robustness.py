@@ -20,12 +20,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scan-step", type=positive, default=1e-3, metavar="M", help="scan step in dh (m, default 0.001)")
     p.add_argument("--scan-to", type=positive, default=0.1, metavar="M",
                    help="largest |dh| scanned (m, default 0.1)")
+    p.add_argument("--controller", choices=("stepcontrol", "energy"), default=None,
+                   help="measure the 1-period gait held by this controller FMU (GSN from the FMUs only)")
     add_param(p)
     p.set_defaults(func=cmd_gsn)
 
 
 def cmd_gsn(args: argparse.Namespace) -> int:
     from pvpdw_cosim.robustness.report import robustness
+    if args.controller:
+        return _controlled(args)
     out = robustness(parameters(args.param), K=args.steps, survive_steps=args.survive,
                      scan_step=args.scan_step, scan_to=args.scan_to)
     if args.json:
@@ -44,4 +48,20 @@ def cmd_gsn(args: argparse.Namespace) -> int:
               f"{ph['gsn_fmu']:.10g} (FMU); max step down {edge(ph['max_step_down'])}, up "
               f"{edge(ph['max_step_up'])}; tolerated beyond: down {ph['tolerated_beyond_down']}, "
               f"up {ph['tolerated_beyond_up']}")
+    return 0
+
+
+def _controlled(args: argparse.Namespace) -> int:
+    from pvpdw_cosim.robustness.closed_loop import controlled_robustness
+    out = controlled_robustness(args.controller, parameters(args.param), K=args.steps,
+                                survive_steps=args.survive, scan_step=args.scan_step, scan_to=args.scan_to)
+    if args.json:
+        print(json.dumps(out, indent=1))
+    elif out["gsn_fmu"] is None:
+        print(f"no GSN: {out['why']}")
+    else:
+        def edge(v):
+            return "none up to the scan's end" if v is None else f"{v:.5f} m"
+        print(f"1-period gait held by {args.controller}: GSN {out['gsn_fmu']:.10g} over K = {out['K']} strikes "
+              f"(FMUs); max step down {edge(out['max_step_down'])}, up {edge(out['max_step_up'])}")
     return 0
