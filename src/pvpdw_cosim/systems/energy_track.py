@@ -30,17 +30,24 @@ def table():
 def virtual_energy(state: Sequence[float], overrides: Mapping[str, object] | None = None) -> float:
     """E - M g tan(phi) Xhat(thetaH) at a mechanical state (theta1, theta2, dtheta1, dtheta2),
     on level ground (E from the biped's own energy function, model/mechanics.py)."""
-    return float(_virtual_energy()(np.asarray(state, float)[:4], parameters.vector(overrides)))
+    return energies(state, parameters.vector(overrides))[1]
+
+
+def energies(state: Sequence[float], p: Sequence[float]) -> tuple[float, float]:
+    """(E, E - M g tan(phi) Xhat(thetaH)) at a mechanical state, p the biped's parameter vector."""
+    E, Ev = _energies()(np.asarray(state, float)[:4], np.asarray(p, float))
+    return float(E), float(Ev)
 
 
 @cache
-def _virtual_energy():
+def _energies():
     import casadi as ca
 
     from pvpdw_cosim.model import biped, controllers
     x, _, p, P = biped.symbols()
-    Ev = biped.energy(x[0:2], x[2:4], P) - P.M * P.g * ca.tan(P.phi) * controllers.pseudo_com(x[0] - x[1], P)
-    return ca.Function("virtual_energy", [x[0:4], p], [Ev])
+    E = biped.energy(x[0:2], x[2:4], P)
+    Ev = E - P.M * P.g * ca.tan(P.phi) * controllers.pseudo_com(x[0] - x[1], P)
+    return ca.Function("energies", [x[0:4], p], [E, Ev])
 
 
 def check_level(overrides: Mapping[str, object]) -> None:
