@@ -14,8 +14,8 @@ import os
 import sys
 
 # modules that add subcommands, in the order they appear in --help
-COMMAND_MODULES = ("fmu", "steady", "periodic", "curves", "atlas", "systems", "walkers", "robustness", "checks",
-                   "bench")
+COMMAND_MODULES = ("fmu", "steady", "periodic", "curves", "atlas", "systems", "walkers", "robustness", "energy",
+                   "checks", "bench")
 
 USER_ERROR = 2
 INTERRUPTED = 130

@@ -6,7 +6,7 @@ import json
 
 from pvpdw_cosim.cli.args import add_param, count, number, output_dir, parameters, positive, positive_int
 
-SYSTEMS = ("pvpdw", "stabilized")   # pvpdw_cosim.systems.catalog.SYSTEMS (checked by the tests)
+SYSTEMS = ("pvpdw", "stabilized", "energy")   # pvpdw_cosim.systems.catalog.SYSTEMS (checked by the tests)
 ORDERINGS = ("jacobi", "gauss-seidel", "libcosim")
 
 
