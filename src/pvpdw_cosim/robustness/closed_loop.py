@@ -88,6 +88,9 @@ def controlled_robustness(controller: str, params: Mapping[str, float] | None = 
     from . import limits as _limits
     check_controller(controller)
     params = dict(params or {})
+    if controller == "energy":
+        from pvpdw_cosim.systems.energy_track import check_level
+        check_level(params)   # before the gait is solved
     gait = solve_periodic_gait(1, params)
     out = {"params": params, "controller": controller, "system": CONTROLLERS[controller], "step_size": h,
            "held_gait": {"period": 1, "state_plus": [float(v) for v in gait.state_plus],

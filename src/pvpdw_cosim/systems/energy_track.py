@@ -98,6 +98,7 @@ def make(overrides: Mapping[str, object] | None = None, k_E: float | None = None
     """The `energy` system of the catalog with the gain k_E and bound dphi_max (the table's
     defaults when None); (System, info) as catalog.make_system."""
     from pvpdw_cosim.systems.catalog import make_system
+    check_level(parameters.check(overrides))   # before the gait is solved
     system, info = make_system("energy", overrides, step_size=step_size)
     values = controller_values(info["params"], info["state_plus"], k_E, dphi_max)
     system.component(CONTROLLER).parameters.update(values)
