@@ -79,9 +79,10 @@ class SystemWalker:
 
 def controlled_robustness(controller: str, params: Mapping[str, float] | None = None, K: int = 100,
                           survive_steps: int = 50, scan_step: float = 1e-3, scan_to: float = 0.1,
-                          h: float = STEP_SIZE) -> dict:
+                          h: float = STEP_SIZE, options: Mapping[str, float] | None = None) -> dict:
     """GSN (from the FMUs by central differences; the controlled loop has no collocation
-    model) and single floor-step limits of the 1-period gait held by `controller`."""
+    model) and single floor-step limits of the 1-period gait held by `controller`;
+    `options` are the controller's settings (energy: k_E, dphi_max; stepcontrol: dphi_max)."""
     from pvpdw_cosim.periodic import solve_periodic_gait
 
     from . import gsn as _gsn
@@ -92,10 +93,11 @@ def controlled_robustness(controller: str, params: Mapping[str, float] | None = 
         from pvpdw_cosim.systems.energy_track import check_level
         check_level(params)   # before the gait is solved
     gait = solve_periodic_gait(1, params)
-    out = {"params": params, "controller": controller, "system": CONTROLLERS[controller], "step_size": h,
+    out = {"params": params, "controller": controller, "options": dict(options or {}),
+           "system": CONTROLLERS[controller], "step_size": h,
            "held_gait": {"period": 1, "state_plus": [float(v) for v in gait.state_plus],
                          "abs_multipliers_open_loop": [abs(complex(m)) for m in gait.multipliers]}, "K": K}
-    with SystemWalker(controller, params, h) as walker:
+    with SystemWalker(controller, params, h, **dict(options or {})) as walker:
         held = holds(walker, HOLD_STEPS)
         out["holds"] = held
         if not held["held"]:
