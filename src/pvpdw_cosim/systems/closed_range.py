@@ -74,8 +74,11 @@ def closed_loop_range(values: Sequence[float], R: float = 0.3, h: float = 0.01, 
     """Per l_T: the 1-period gait (open-loop multipliers, validity margins), the deadbeat gain,
     the sampled closed loop's multipliers, and whether the loop holds the gait (within `tol`
     over steps n_steps/2..n_steps from `perturb` off, as docs/systems.md's l_T range)."""
+    from pvpdw_cosim import params as parameters
     from pvpdw_cosim.systems.catalog import make_system
     from pvpdw_cosim.systems.master import Master
+    for lT in values:   # every value checked before any work
+        parameters.check({"R": R, "l_T": lT})
     rows = []
     for lT in values:
         over = {"R": R, "l_T": float(lT)}
