@@ -137,3 +137,16 @@ def test_bad_gains_and_slopes_are_refused():
         controller_values({}, state, dphi_max=float("nan"))
     with pytest.raises(InputError, match="level ground: gamma must be 0"):
         check_level({"gamma": 0.01})
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["gsn", "--controller", "energy", "--param", "gamma=0.01"], "level ground: gamma must be 0"),
+    (["energy-budget", "--from", "0.2", "--to", "0.2"], "the range's ends are equal"),
+    (["closed-loop-range", "--lT", "0.3,500"], "l_T = 500.0 is outside its valid range"),
+])
+def test_the_commands_refuse_bad_input_in_one_line(argv, message, tmp_path, capsys):
+    from pvpdw_cosim.cli import main
+    out = ["--out", str(tmp_path)] if argv[0] != "gsn" else []
+    assert main(argv + out) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pvpdw: error: ") and message in err[0]
