@@ -63,9 +63,9 @@ def test_the_torque_is_bounded_and_finite_over_a_walk_and_any_error(sim):
 
 @pytest.fixture(scope="module")
 def energy_walk():
-    from pvpdw_cosim.systems.energy_track import make
+    from pvpdw_cosim.robustness.closed_loop import energy_system
     from pvpdw_cosim.systems.master import Master
-    system, info = make(STABLE)
+    system, info = energy_system(STABLE)
     system.component("biped").parameters["tol"] = 1e-12
     with Master(system) as m:
         run = m.run(0.01, steps=8, perturb=1e-2)

@@ -24,6 +24,21 @@ def check_controller(name: object) -> str:
     return name
 
 
+def energy_system(overrides: Mapping[str, object] | None = None, k_E: float | None = None,
+                  dphi_max: float | None = None, step_size: float = 0.01):
+    """The `energy` system of the catalog with the gain k_E and bound dphi_max (the table's
+    defaults when None); (System, info) as catalog.make_system."""
+    from pvpdw_cosim import params as parameters
+    from pvpdw_cosim.systems.catalog import make_system
+    from pvpdw_cosim.systems.energy_track import CONTROLLER, check_level, controller_values
+    check_level(parameters.check(overrides))   # before the gait is solved
+    system, info = make_system("energy", overrides, step_size=step_size)
+    values = controller_values(info["params"], info["state_plus"], k_E, dphi_max)
+    system.component(CONTROLLER).parameters.update(values)
+    return system, info | {"controller": {"k_E": values["k_E"], "dphi_max": values["dphi_max"],
+                                          "E_star": values["E_star"]}}
+
+
 class SystemWalker:
     """A controlled walker with `run_steps(n, state=, params=, tol=, schedule=)` (floor steps
     per heel strike, the last one held) returning the master's CosimRun."""
@@ -33,8 +48,7 @@ class SystemWalker:
         from pvpdw_cosim.systems.master import Master
         check_controller(controller)
         if controller == "energy":
-            from pvpdw_cosim.systems.energy_track import make
-            self.system, self.info = make(overrides, step_size=h, **options)
+            self.system, self.info = energy_system(overrides, step_size=h, **options)
         else:
             from pvpdw_cosim.systems.catalog import make_system
             self.system, self.info = make_system("stabilized", overrides, step_size=h, **options)

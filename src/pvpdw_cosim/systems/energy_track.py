@@ -92,15 +92,3 @@ def parts(overrides: Mapping[str, object], state_plus: Sequence[float], biped_va
     conns = [("biped", s, CONTROLLER, s) for s in SIGNALS] + [(CONTROLLER, "dphi", "biped", "dphi")]
     return comps, conns
 
-
-def make(overrides: Mapping[str, object] | None = None, k_E: float | None = None,
-         dphi_max: float | None = None, step_size: float = 0.01):
-    """The `energy` system of the catalog with the gain k_E and bound dphi_max (the table's
-    defaults when None); (System, info) as catalog.make_system."""
-    from pvpdw_cosim.systems.catalog import make_system
-    check_level(parameters.check(overrides))   # before the gait is solved
-    system, info = make_system("energy", overrides, step_size=step_size)
-    values = controller_values(info["params"], info["state_plus"], k_E, dphi_max)
-    system.component(CONTROLLER).parameters.update(values)
-    return system, info | {"controller": {"k_E": values["k_E"], "dphi_max": values["dphi_max"],
-                                          "E_star": values["E_star"]}}
