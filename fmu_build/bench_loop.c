@@ -29,6 +29,16 @@
  * "x_end": [...]} (counts of the last run; "first": the first heel strike's record).
  * Exit code 0: done; 1: bad arguments; 2: the library or a symbol is missing; 3: an FMI call
  * failed.
+ *
+ *     bench_loop rhs NAME=VALUE ...   the floor: the generated right-hand side alone
+ *
+ *   calls, repeats        calls of pvpdw_ode per timed run, timed runs
+ *   x, u, p               its arguments (the full state with the quadratures, the inputs, the
+ *                         parameter vector), comma-separated
+ *
+ * The program is linked with the generated model C (pvpdw_model.c, compiled as the FMU's
+ * library is), so this times the very function the FMU's solver calls, without the solver
+ * around it. Prints {"calls", "cpu": [seconds per call, per run], "xdot": [...]}.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -38,6 +48,7 @@
 #include <time.h>
 
 #include "fmi2Functions.h"
+#include "pvpdw_model.h"
 
 #define MAX_REC 64
 #define MAX_REPEATS 1000
@@ -203,9 +214,55 @@ static void print_list(const char *name, const double *v, int n, const char *fmt
     printf("]");
 }
 
+
+/* ------------------------------------------------------------------ the floor */
+/* CPU seconds per call of the generated right-hand side, `repeats` runs of `calls` calls. */
+static int rhs_floor(void) {
+    double x[MAX_REC], u[MAX_REC], p[MAX_REC], xdot[MAX_REC];
+    static double cpu[MAX_REPEATS];
+    long calls = arg_int("calls");
+    int repeats = (int)arg_int("repeats");
+    int nx = arg_list("x", x, MAX_REC), nu = arg_list("u", u, MAX_REC), np = arg_list("p", p, MAX_REC);
+    const casadi_int *sp[3] = {pvpdw_ode_sparsity_in(0), pvpdw_ode_sparsity_in(1), pvpdw_ode_sparsity_in(2)};
+    if (calls < 1 || repeats < 1 || repeats > MAX_REPEATS) {
+        fprintf(stderr, "bench_loop: need calls >= 1, 1 <= repeats <= %d\n", MAX_REPEATS);
+        return 1;
+    }
+    if (sp[0][0] != nx || sp[1][0] != nu || sp[2][0] != np) { /* dense column vectors: nrow first */
+        fprintf(stderr, "bench_loop: pvpdw_ode takes x, u, p of %d, %d, %d entries, not %d, %d, %d\n",
+                (int)sp[0][0], (int)sp[1][0], (int)sp[2][0], nx, nu, np);
+        return 1;
+    }
+    const double *arg[pvpdw_ode_SZ_ARG] = {x, u, p};
+    double *res[pvpdw_ode_SZ_RES] = {xdot};
+    double w[pvpdw_ode_SZ_W > 0 ? pvpdw_ode_SZ_W : 1];
+    casadi_int iw[pvpdw_ode_SZ_IW > 0 ? pvpdw_ode_SZ_IW : 1];
+    volatile double sink = 0;   /* the results are used: no call can be dropped */
+    pvpdw_ode(arg, res, iw, w, 0);   /* warm-up */
+    for (int r = 0; r < repeats; r++) {
+        double c0 = now(CLOCK_PROCESS_CPUTIME_ID);
+        for (long i = 0; i < calls; i++) {
+            pvpdw_ode(arg, res, iw, w, 0);
+            sink += xdot[0];
+        }
+        cpu[r] = (now(CLOCK_PROCESS_CPUTIME_ID) - c0) / calls;
+    }
+    (void)sink;
+    printf("{\"calls\": %ld", calls);
+    print_list("cpu", cpu, repeats, "%.9g");
+    print_list("xdot", xdot, nx, "%.17g");
+    printf("}\n");
+    return 0;
+}
+
 int main(int argc, char **argv) {
     n_args = argc - 1;
     args = argv + 1;
+    if (n_args > 0 && strcmp(args[0], "rhs") == 0) {
+        n_args--;
+        args++;
+        return rhs_floor();
+    }
     const char *path = arg("lib"), *guid = arg("guid");
     long n_steps = arg_int("steps"), warmup = arg_int("warmup"), vr_rhs = arg_int("vr_rhs");
     int repeats = (int)arg_int("repeats");

@@ -28,7 +28,8 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
     expected = [k for k in bench.ALL_ROWS if k not in bench.QUICK_SKIP]
     assert keys == expected
     rows = {row["key"]: row for row in data["rows"]}
-    for k in ("fmpy-sim", "c-loop", "scipy-numpy", "scipy-casadi", "cvodes", "sweep-1p"):
+    for k in ("fmpy-sim", "c-loop", "rk8-floor", "c-loop-eq", "fmpy-sim-eq", "scipy-numpy", "scipy-casadi",
+              "cvodes", "sweep-1p"):
         assert rows[k]["seconds"] and rows[k]["seconds"] > 0, k
         assert rows[k]["n_rhs"] and rows[k]["n_rhs"] > 0, k
     for row in data["rows"]:   # every measured figure is a finite positive number
@@ -44,9 +45,18 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
     assert math.isfinite(vs["overhead"]) and vs["rounds"], vs
     # both FMU paths count the same evaluations: the same calls reach the same solver
     assert rows["fmpy-sim"]["n_rhs"] == rows["c-loop"]["n_rhs"]
+    assert rows["fmpy-sim-eq"]["n_rhs"] == rows["c-loop-eq"]["n_rhs"]
+    # the floor is its evaluations times one call, and the tighter tol costs more evaluations
+    floor = rows["rk8-floor"]
+    assert floor["n_rhs"] == 144 and math.isclose(floor["seconds"], 144 * floor["extra"]["rhs_call_s"])
+    assert rows["c-loop-eq"]["n_rhs"] > rows["c-loop"]["n_rhs"]
+    assert rows["fmpy-sim-eq"]["extra"]["alpha_error_3_steps"] < 1e-9
+    for key in ("c-loop-eq", "fmpy-sim-eq"):   # the ratios to the floor are computed
+        t = next(t for t in data["targets"] if t["value"].startswith(f"{key} "))
+        assert float(t["value"].split("x the floor")[0].split()[-1]) > 0, t
     acc = data["accuracy"]
     assert acc["passed"] and acc["fmu_vs_scipy"] < 1e-6
-    assert len(data["targets"]) == 8   # step, scipy, overhead, sweep, continuation, curve, atlas x 2
+    assert len(data["targets"]) == 10   # step, scipy, overhead, floor x 2, sweep, continuation, curve, atlas x 2
     # the printed table names every row and the accuracy verdict
     for k in expected:
         assert k in r.stdout

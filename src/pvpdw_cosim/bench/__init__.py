@@ -37,6 +37,9 @@ __all__ = ["ALL_ROWS", "QUICK_SKIP", "Context", "Row", "Sizes", "run"]
 ALL_ROWS: dict[str, Callable[[Context], Row]] = {
     "fmpy-sim": steps.fmpy_sim,
     "c-loop": steps.c_loop,
+    "rk8-floor": steps.rk8_floor,
+    "c-loop-eq": steps.c_loop_eq,
+    "fmpy-sim-eq": steps.fmpy_sim_eq,
     "scipy-numpy": steps.scipy_numpy,
     "scipy-casadi": steps.scipy_casadi,
     "scipy-casadi-buf": steps.scipy_casadi_buf,
@@ -73,7 +76,8 @@ def run(sizes: Sizes, only: list[str] | None = None, skip: list[str] | None = No
     path = Path(fmu) if fmu else ensure_fmu()
     if not path.exists():
         raise InputError(f"no FMU at {path}")
-    driver = native.driver() if "c-loop" in keys else None   # fails before any row runs
+    native_rows = ("c-loop", "rk8-floor", "c-loop-eq")
+    driver = native.driver() if set(native_rows) & set(keys) else None   # fails before any row runs
     rows: list[Row] = []
     # one bar over the rows (its total is reached when the last row is done); the rows' own
     # lines go above it, or to `log` when a caller gives one

@@ -41,6 +41,7 @@ class Sizes:
     repeats: int = 5               # repeats of the step rows (fmpy-sim and c-loop interleaved)
     fmu_steps: int = 1000          # steps per repeat, FMU rows
     warmup_steps: int = 20         # one untimed run before the FMU rows' repeats
+    rhs_calls: int = 200_000       # calls of the generated RHS per repeat of the floor
     scipy_steps: int = 20          # steps per repeat, scipy rows
     scipy_repeats: int = 3
     cvodes_calls: int = 20
@@ -57,8 +58,8 @@ class Sizes:
 
     @classmethod
     def quick(cls) -> Sizes:
-        return cls(repeats=1, fmu_steps=5, warmup_steps=2, scipy_steps=2, scipy_repeats=1, cvodes_calls=1,
-                   lt_start=0.28, lt_stop=0.31, transient=3, recorded=2, sweep_repeats=1,
+        return cls(repeats=1, fmu_steps=5, warmup_steps=2, rhs_calls=1000, scipy_steps=2, scipy_repeats=1,
+                   cvodes_calls=1, lt_start=0.28, lt_stop=0.31, transient=3, recorded=2, sweep_repeats=1,
                    branch_points=3, periodic_repeats=1, atlas_n=4)
 
 

@@ -53,6 +53,23 @@ def driver() -> Path:
     return exe
 
 
+def run_rhs(exe: Path, calls: int, repeats: int) -> dict:
+    """The floor: CPU seconds per call of the generated right-hand side (pvpdw_ode, linked
+    into the program, compiled as the FMU's library), at the table's start state with the
+    default parameters; `repeats` runs of `calls` calls. Returns the program's JSON ("cpu":
+    seconds per call, per run; "xdot": the last result)."""
+    from pvpdw_cosim import params as parameters
+    from pvpdw_cosim.model import biped
+    _, u, _, _ = biped.symbols()
+    args = {"calls": calls, "repeats": repeats, "x": _join([*default_state(), 0.0, 0.0]),
+            "u": _join([0.0] * u.numel()), "p": _join(float(v) for v in parameters.vector())}
+    r = subprocess.run([str(exe), "rhs", *(f"{k}={v}" for k, v in args.items())],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"the C floor failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
+    return json.loads(r.stdout)
+
+
 def record_layout(sim) -> tuple[list[int], int, int]:
     """Value references of the per-step record (as Simulator._record), index of T and alpha."""
     vrs = [sim.vr[n] for n in RECORD_VARIABLES]

@@ -56,6 +56,20 @@ def _overhead(rows: dict[str, Row]) -> tuple[str, bool | None]:
     return text + ")", m["overhead"] <= 0.2
 
 
+def _vs_floor(rows: dict[str, Row], key: str, limit: float) -> tuple[str, bool | None]:
+    """A row at the floor's accuracy against the floor: the ratio of the medians of their
+    interleaved repeats, and the range of the per-round ratios."""
+    r, f = rows.get(key), rows.get("rk8-floor")
+    if not r or not f or not r.seconds or not f.seconds:
+        return f"n/a (needs {key} and rk8-floor in one run)", None
+    x = r.seconds / f.seconds
+    rounds = [a / b for a, b in zip(r.repeats, f.repeats)]
+    text = f"{key} {x:.2f}x the floor ({r.seconds * 1e6:.1f} against {f.seconds * 1e6:.1f} us/step"
+    if len(rounds) > 1:
+        text += f"; per round {min(rounds):.2f} .. {max(rounds):.2f}x"
+    return text + ")", x <= limit
+
+
 def _sweep(rows: dict[str, Row]) -> tuple[str, bool | None]:
     """sweep-1p judged; the 1e-8 and the split sweeps shown beside it."""
     parts = []
@@ -90,6 +104,10 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
                 "n/a" if x is None else f"{x:.0f}x" + ("" if eq else " (accuracy check failed)"),
                 None if x is None else bool(x >= 150 and eq)))
     out.append(("Python overhead on top of the C loop <= 20 %", *_overhead(rows)))
+    out.append(("C loop at equal accuracy <= 1.3x the floor (fixed-step RK8)",
+                *_vs_floor(rows, "c-loop-eq", 1.3)))
+    out.append(("Python-API step at equal accuracy <= 1.5x the floor",
+                *_vs_floor(rows, "fmpy-sim-eq", 1.5)))
     out.append(("R = 0.3 l_T sweep < 2 s (one sweep, the harness's default tol)", *_sweep(rows)))
     c = rows.get("continuation")
     cg = rows.get("continuation-cg")

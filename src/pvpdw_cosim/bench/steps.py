@@ -3,6 +3,9 @@
   fmpy-sim      Simulator.run_steps (the package's harness), time.process_time
   c-loop        the same FMI calls in C (fmu_build/bench_loop.c, native.py) on the same
                 binary, clock_gettime(CLOCK_PROCESS_CPUTIME_ID)
+  rk8-floor     the floor: a fixed-step 8th-order Runge-Kutta at alpha error ~1e-10 over 3
+                steps (RK8_EVALS evaluations a step) x one call of the generated RHS in C
+  c-loop-eq, fmpy-sim-eq   c-loop and fmpy-sim at EQ_TOL, the floor's accuracy
   scipy-*       solve_ivp RK45 with the heel strike as an event: the hand-written numpy model
                 (baseline.py), biped's CasADi ode called as ode(x, u, p), and through
                 Function.buffer()
@@ -11,6 +14,8 @@
 When fmpy-sim and c-loop run together their repeats are interleaved (one of each per round,
 the order alternating), so a change of the machine's load hits both alike; the Python
 overhead (a target) is the ratio of their medians, with the per-round ratios as its spread.
+The floor and the two rows at its accuracy are interleaved likewise (three per round), and
+their ratios to the floor are targets.
 
 The accuracy check: alpha and T of the first steps, FMU against scipy-numpy, both against the
 FMU at tolerance 1e-12.
@@ -29,6 +34,16 @@ from pvpdw_cosim.simulate import COMM_STEP_FRACTION
 
 SIM = ("fmpy-sim", "FMU via fmpy: Simulator.run_steps")
 C_LOOP = ("c-loop", "FMU from C: same calls, dlopen")
+# The floor (issue 20): at alpha error ~1e-10 over 3 steps a fixed-step 8th-order Runge-Kutta
+# needs RK8_EVALS right-hand-side evaluations per step; EQ_TOL is the loosest FMU tolerance
+# (3 per decade) whose alpha error over 3 steps stays below 1e-10
+# (benchmarks/solver_accuracy.py, the "alpha 1e-10" dop853 row); the rows print the error.
+RK8_EVALS = 144
+EQ_TOL = 2.2e-11
+REF_TOL = 1e-14
+FLOOR = ("rk8-floor", "floor: fixed-step RK8, 144 x one generated RHS call in C")
+SIM_EQ = ("fmpy-sim-eq", "FMU via fmpy at the floor's accuracy")
+C_EQ = ("c-loop-eq", "FMU from C at the floor's accuracy")
 
 
 # ---------------------------------------------------------------------------- reference
@@ -65,53 +80,71 @@ def accuracy(ctx: Context) -> dict:
 
 
 # ---------------------------------------------------------------------------- through the FMU
-def _sim_once(ctx: Context) -> float:
-    """CPU seconds of one Simulator.run_steps(n) at TOL; checks that it walked."""
+def _sim_once(ctx: Context, tol: float) -> float:
+    """CPU seconds of one Simulator.run_steps(n) at tol; checks that it walked."""
     n = ctx.sizes.fmu_steps
-    t, run = cpu_time(lambda: ctx.sim.run_steps(n, tol=TOL))
+    t, run = cpu_time(lambda: ctx.sim.run_steps(n, tol=tol))
     if run.fell or len(run.steps) != n:
         raise RuntimeError(f"the Table I run fell after {len(run.steps)} steps: {run.reason}")
     return t
 
 
-def _c_runs(ctx: Context, repeats: int) -> dict:
+def _c_runs(ctx: Context, repeats: int, tol: float) -> dict:
     s = ctx.sizes
-    out = native.run_loop(ctx.driver, ctx.sim, s.fmu_steps, repeats, s.warmup_steps, TOL)
+    out = native.run_loop(ctx.driver, ctx.sim, s.fmu_steps, repeats, s.warmup_steps, tol)
     if out["fell"] or out["steps"] != s.fmu_steps:
         raise RuntimeError(f"the C loop's Table I run fell after {out['steps']} steps")
     return out
 
 
-def _fmu_rounds(ctx: Context) -> dict:
-    """CPU seconds per step of fmpy-sim and c-loop (the ones in this run), measured once.
+def _floor_once(ctx: Context) -> float:
+    """CPU seconds per step of the floor: RK8_EVALS x one call of the generated RHS in C."""
+    return RK8_EVALS * native.run_rhs(ctx.driver, ctx.sizes.rhs_calls, 1)["cpu"][0]
 
-    Both: `repeats` rounds, each one Simulator run and one C run (after its own warm-up run),
-    in alternating order. One alone: its repeats in a row."""
-    if "fmu_rounds" in ctx.results:
-        return ctx.results["fmu_rounds"]
+
+def _rounds(ctx: Context, sim_key: str, c_key: str, tol: float, floor_key: str | None = None) -> dict:
+    """CPU seconds per step of the rows of one group that are in this run, measured once:
+    the Simulator (sim_key), the C loop (c_key) at `tol`, and the floor (floor_key).
+
+    Two or more: `repeats` rounds, one of each per round, the order rotating, so a change of
+    the machine's load hits them alike. One alone: its repeats in a row."""
+    cache = f"rounds {sim_key} {c_key} {floor_key}"
+    if cache in ctx.results:
+        return ctx.results[cache]
     s, n = ctx.sizes, ctx.sizes.fmu_steps
-    want_sim, want_c = SIM[0] in ctx.keys, C_LOOP[0] in ctx.keys
-    sim_t: list[float] = []
-    c_t: list[float] = []
+    names = {"sim": sim_key, "c": c_key, "floor": floor_key}
+    parts = [k for k, key in names.items() if key in ctx.keys]
+    times: dict[str, list[float]] = {"sim": [], "c": [], "floor": []}
     c_out: dict = {}
-    if want_sim:
-        ctx.sim.run_steps(s.warmup_steps, tol=TOL)
-    if want_sim and want_c:
+    if "sim" in parts:
+        ctx.sim.run_steps(s.warmup_steps, tol=tol)
+    if parts == ["c"]:
+        c_out = _c_runs(ctx, s.repeats, tol)
+        times["c"] = [t / n for t in c_out["cpu"]]
+    else:
         for r in range(s.repeats):
-            for who in (("sim", "c") if r % 2 == 0 else ("c", "sim")):
+            for who in parts[r % len(parts):] + parts[:r % len(parts)]:
                 if who == "sim":
-                    sim_t.append(_sim_once(ctx) / n)
+                    times["sim"].append(_sim_once(ctx, tol) / n)
+                elif who == "c":
+                    c_out = _c_runs(ctx, 1, tol)
+                    times["c"].append(c_out["cpu"][0] / n)
                 else:
-                    c_out = _c_runs(ctx, 1)
-                    c_t.append(c_out["cpu"][0] / n)
-    elif want_sim:
-        sim_t = [_sim_once(ctx) / n for _ in range(s.repeats)]
-    elif want_c:
-        c_out = _c_runs(ctx, s.repeats)
-        c_t = [t / n for t in c_out["cpu"]]
-    out = {"sim": sim_t, "c": c_t, "c_out": c_out, "interleaved": want_sim and want_c}
-    ctx.results["fmu_rounds"] = out
+                    times["floor"].append(_floor_once(ctx))
+    out = {**times, "c_out": c_out, "interleaved": len(parts) > 1, "tol": tol,
+           "with": {p: [names[q] for q in parts if q != p] for p in parts}}
+    ctx.results[cache] = out
     return out
+
+
+def _fmu_rounds(ctx: Context) -> dict:
+    """fmpy-sim and c-loop at TOL."""
+    return _rounds(ctx, SIM[0], C_LOOP[0], TOL)
+
+
+def _eq_rounds(ctx: Context) -> dict:
+    """The floor and the two FMU paths at equal accuracy (EQ_TOL)."""
+    return _rounds(ctx, SIM_EQ[0], C_EQ[0], EQ_TOL, FLOOR[0])
 
 
 def _spread(times: list[float]) -> str:
@@ -120,37 +153,86 @@ def _spread(times: list[float]) -> str:
     return f"{len(times)} repeats {min(times) * 1e6:.1f} .. {max(times) * 1e6:.1f} us"
 
 
-def fmpy_sim(ctx: Context) -> Row:
-    """Simulator.run_steps(n, tol=1e-8) from the table's start state: CPU time per step."""
-    m = _fmu_rounds(ctx)
-    n = ctx.sizes.fmu_steps
+def _sim_row(ctx: Context, key_label: tuple[str, str], m: dict, with_c: str) -> Row:
+    """The Simulator's row from its rounds `m` (its ratio to the C loop when `with_c` ran)."""
+    n, tol = ctx.sizes.fmu_steps, m["tol"]
     with Counting(ctx.sim) as count:                # untimed: the RHS evaluations of a run
-        ctx.sim.run_steps(n, tol=TOL)
-    extra = {}
-    how = "interleaved with c-loop" if m["interleaved"] else "alone"
-    if m["interleaved"]:
+        ctx.sim.run_steps(n, tol=tol)
+    extra: dict = {"tol": tol}
+    how = f"interleaved with {', '.join(m['with']['sim'])}" if m["with"]["sim"] else "alone"
+    if m["c"]:
         ratios = [a / b - 1 for a, b in zip(m["sim"], m["c"])]
         extra["vs_c_loop"] = {"overhead": median(m["sim"]) / median(m["c"]) - 1, "rounds": ratios}
-    return Row(*SIM, median(m["sim"]), "step", n_rhs=None if count.n_rhs is None else count.n_rhs / n,
+    return Row(*key_label, median(m["sim"]), "step", n_rhs=None if count.n_rhs is None else count.n_rhs / n,
                repeats=m["sim"], extra=extra,
-               note=f"{n} steps/repeat, {_spread(m['sim'])} ({how}); comm. step {COMM_STEP_FRACTION} T "
-                    "(the Simulator's rule)")
+               note=f"{n} steps/repeat at tol {tol:g}, {_spread(m['sim'])} ({how}); comm. step "
+                    f"{COMM_STEP_FRACTION} T (the Simulator's rule)")
+
+
+def _c_row(ctx: Context, key_label: tuple[str, str], m: dict) -> Row:
+    """The C loop's row from its rounds `m`; checks its first step against the Simulator's."""
+    n, out, tol = ctx.sizes.fmu_steps, m["c_out"], m["tol"]
+    # the same calls on the same binary give the same numbers
+    first = ctx.sim.run_steps(1, tol=tol).steps[0]
+    diff = max(abs(a - b) for a, b in zip(out["first_alpha_T"], (first["alpha"], first["T"])))
+    same = "the same as the Simulator's" if diff == 0 else f"{diff:.1e} from the Simulator's"
+    how = f"interleaved with {', '.join(m['with']['c'])}, one process each" if m["with"]["c"] else "one process"
+    return Row(*key_label, median(m["c"]), "step", n_rhs=None if out["n_rhs"] < 0 else out["n_rhs"] / n,
+               repeats=m["c"], extra={"command": out["argv"], "tol": tol},   # to profile it (README)
+               note=f"{n} steps/repeat at tol {tol:g}, {_spread(m['c'])} ({how}); clock_gettime CPU; "
+                    f"{out['do_steps'] / n:.2f} doStep/step, {out['redo']} redone; first step's alpha, T {same}")
+
+
+def fmpy_sim(ctx: Context) -> Row:
+    """Simulator.run_steps(n, tol=1e-8) from the table's start state: CPU time per step."""
+    return _sim_row(ctx, SIM, _fmu_rounds(ctx), C_LOOP[0])
 
 
 def c_loop(ctx: Context) -> Row:
     """The Simulator's FMI calls in C on the same binary: CPU time per step."""
     if ctx.driver is None:
         return not_available(*C_LOOP, "step", "the C loop was not built")
-    m = _fmu_rounds(ctx)
-    n, out = ctx.sizes.fmu_steps, m["c_out"]
-    # the same calls on the same binary give the same numbers
-    diff = max(abs(a - b) for a, b in zip(out["first_alpha_T"], ctx.results["fmu_run"][0]))
-    same = "the same as the Simulator's" if diff == 0 else f"{diff:.1e} from the Simulator's"
-    how = "interleaved with fmpy-sim, one process each" if m["interleaved"] else "one process"
-    return Row(*C_LOOP, median(m["c"]), "step", n_rhs=None if out["n_rhs"] < 0 else out["n_rhs"] / n,
-               repeats=m["c"], extra={"command": out["argv"]},   # to profile it (benchmarks/README.md)
-               note=f"{n} steps/repeat, {_spread(m['c'])} ({how}); clock_gettime CPU; "
-                    f"{out['do_steps'] / n:.2f} doStep/step, {out['redo']} redone; first step's alpha, T {same}")
+    return _c_row(ctx, C_LOOP, _fmu_rounds(ctx))
+
+
+# ---------------------------------------------------------------------------- the floor
+def _alpha_error(ctx: Context, tol: float) -> float:
+    """The largest alpha error over the first 3 steps at tol, against the FMU at REF_TOL."""
+    if "floor_ref" not in ctx.results:
+        ctx.results["floor_ref"] = [s["alpha"] for s in ctx.sim.run_steps(3, tol=REF_TOL).steps]
+    run = [s["alpha"] for s in ctx.sim.run_steps(3, tol=tol).steps]
+    return max(abs(a - b) for a, b in zip(run, ctx.results["floor_ref"]))
+
+
+def rk8_floor(ctx: Context) -> Row:
+    """The floor: a fixed-step 8th-order Runge-Kutta at equal accuracy, RK8_EVALS x the CPU
+    time of one call of the generated right-hand side in C."""
+    if ctx.driver is None:
+        return not_available(*FLOOR, "step", "the C loop was not built")
+    m = _eq_rounds(ctx)
+    per_call = [t / RK8_EVALS for t in m["floor"]]
+    return Row(*FLOOR, median(m["floor"]), "step", n_rhs=RK8_EVALS, repeats=m["floor"],
+               extra={"rhs_call_s": median(per_call)},
+               note=f"{RK8_EVALS} RHS evaluations/step (fixed-step RK8, alpha error ~1e-10 over 3 steps, "
+                    f"issue 20) x pvpdw_ode in C: {median(per_call) * 1e9:.1f} ns/call, "
+                    f"{ctx.sizes.rhs_calls} calls/repeat, {_spread(m['floor'])} "
+                    f"(interleaved with {', '.join(m['with']['floor']) or 'nothing'})")
+
+
+def fmpy_sim_eq(ctx: Context) -> Row:
+    """fmpy-sim at EQ_TOL, the floor's accuracy."""
+    row = _sim_row(ctx, SIM_EQ, _eq_rounds(ctx), C_EQ[0])
+    err = _alpha_error(ctx, EQ_TOL)
+    row.extra["alpha_error_3_steps"] = err
+    row.note += f"; alpha error over 3 steps {err:.1e} (against tol {REF_TOL:g})"
+    return row
+
+
+def c_loop_eq(ctx: Context) -> Row:
+    """c-loop at EQ_TOL, the floor's accuracy."""
+    if ctx.driver is None:
+        return not_available(*C_EQ, "step", "the C loop was not built")
+    return _c_row(ctx, C_EQ, _eq_rounds(ctx))
 
 
 # ---------------------------------------------------------------------------- scipy, CVODES
