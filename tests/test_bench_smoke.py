@@ -56,7 +56,10 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
         assert float(t["value"].split("x the floor")[0].split()[-1]) > 0, t
     acc = data["accuracy"]
     assert acc["passed"] and acc["fmu_vs_scipy"] < 1e-6
-    assert len(data["targets"]) == 10   # step, scipy, overhead, floor x 2, sweep, continuation, curve, atlas x 2
+    # step, scipy, overhead, floor x 2, sweep, continuation, curve, atlas x 3
+    assert len(data["targets"]) == 11
+    share = rows["atlas"]["extra"]["bench_atlas"]["c_loop_share"]   # the atlas's C-loop share
+    assert 0 < share["of_total"] < share["of_map"] and share["c_s_per_rhs"] > 0, share
     # the printed table names every row and the accuracy verdict
     for k in expected:
         assert k in r.stdout

@@ -76,7 +76,7 @@ def run(sizes: Sizes, only: list[str] | None = None, skip: list[str] | None = No
     path = Path(fmu) if fmu else ensure_fmu()
     if not path.exists():
         raise InputError(f"no FMU at {path}")
-    native_rows = ("c-loop", "rk8-floor", "c-loop-eq")
+    native_rows = ("c-loop", "rk8-floor", "c-loop-eq", "atlas")
     driver = native.driver() if set(native_rows) & set(keys) else None   # fails before any row runs
     rows: list[Row] = []
     # one bar over the rows (its total is reached when the last row is done); the rows' own

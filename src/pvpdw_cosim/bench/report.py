@@ -126,6 +126,11 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
                 "n/a" if not at or at.seconds is None else f"{at.seconds:.1f} s ({b['grid'][0].split(':')[-1]} x "
                 f"{b['grid'][1].split(':')[-1]})",
                 None if not at or at.seconds is None or not full else at.seconds <= 60.0))
+    share = b.get("c_loop_share")
+    out.append((">= 60 % of the 2-worker atlas's wall time in the FMU's C loop",
+                "n/a" if not share else f"{100 * share['of_total']:.1f} % end to end, "
+                f"{100 * share['of_map']:.1f} % of the map",
+                None if not share or not full else share["of_total"] >= 0.6))
     out.append(("atlas efficiency from 1 to 2 workers >= 0.8 (idle machine)",
                 "n/a" if not b else f"{b['efficiency_1_to_n']:.2f} (map), {b['efficiency_1_to_n_total']:.2f} "
                 "(end to end)",

@@ -19,6 +19,7 @@ from __future__ import annotations
 import tempfile
 import time
 
+from pvpdw_cosim.bench import native
 from pvpdw_cosim.bench.core import Context, Counting, Row, Sizes, median, wall_repeats
 from pvpdw_cosim.steady import sweep as steady_sweep
 
@@ -281,6 +282,12 @@ def atlas(ctx: Context) -> Row:
     n = ctx.sizes.atlas_n
     b = bench_atlas(n=n, workers=2)
     w2, w1, ser = b["workers_2"], b["workers_1"], b["serial"]
+    share = _c_share(ctx, w2, b["tol"])
+    b["c_loop_share"] = share
+    c_text = "n/a (no C loop)" if share is None else (
+        f"{100 * share['of_total']:.1f} % of the 2 workers' end-to-end wall time "
+        f"({100 * share['of_map']:.1f} % of the map's) is the C loop's time for its RHS evaluations "
+        f"({1e9 * share['c_s_per_rhs']:.0f} ns each at tol {b['tol']:g}, c-loop's Table I walk)")
     return Row("atlas", f"(l_T, R) atlas {n} x {n}, tol 1e-10, 2 Dask workers",
                w2["total_s"], "run", n_rhs=w2["rhs_per_step"] * w2["steps"], repeats=[w2["total_s"]],
                note=f"end to end (cluster start, first gait, store); serial in one process "
@@ -291,5 +298,19 @@ def atlas(ctx: Context) -> Row:
                     f"(early settling; a sweep's cell takes {b['steps_per_cell_fixed']}), "
                     f"{w2['rhs_per_step']} RHS evaluations per step; Dask per task "
                     f"{1e3 * b['dask_task_overhead_s']:.1f} ms, per row {w2['per_row_overhead_s']} s; "
-                    f"load {w2['load_before']} -> {w2['load_after']}",
+                    f"load {w2['load_before']} -> {w2['load_after']}; {c_text}",
                extra={"bench_atlas": b})
+
+
+def _c_share(ctx: Context, run: dict, tol: float) -> dict | None:
+    """The share of the workers' wall time the FMU's C loop would need for the map's RHS
+    evaluations: evaluations x the C loop's seconds per evaluation at the map's tol (measured
+    now, on the Table I walk) over workers x wall time. None without the C loop."""
+    if ctx.driver is None:
+        return None
+    s = ctx.sizes
+    out = native.run_loop(ctx.driver, ctx.sim, s.fmu_steps, s.repeats, s.warmup_steps, tol)
+    per_rhs = median(out["cpu"]) / out["n_rhs"]
+    c_s = per_rhs * run["rhs_per_step"] * run["steps"]
+    return {"c_s_per_rhs": per_rhs, "c_s": c_s, "of_total": c_s / (run["workers"] * run["total_s"]),
+            "of_map": c_s / (run["workers"] * run["map_s"])}
