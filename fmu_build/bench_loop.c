@@ -36,9 +36,21 @@
  *   x, u, p               its arguments (the full state with the quadratures, the inputs, the
  *                         parameter vector), comma-separated
  *
+ *     bench_loop rk8 NAME=VALUE ...   the floor: a fixed-step 8th-order Runge-Kutta loop
+ *
+ *   stances, repeats      stance phases per timed run, timed runs
+ *   steps, T              fixed steps per stance phase, its duration (s)
+ *   x, u, p               as for rhs; x is the start of every stance phase
+ *
+ * DOP853's 8th-order formula (cosim_solver.c's coefficients and stage code) without error
+ * control, event location or dense output: per stance f(x0) once, then `steps` steps of 12
+ * evaluations (11 stages and f at the new point). After the timed runs the same stance is
+ * walked with 16 x the steps, as the reference its end state is judged against. Prints
+ * {"stances", "n_rhs" (per stance), "cpu": [seconds per stance, per run], "x_end", "x_ref"}.
+ *
  * The program is linked with the generated model C (pvpdw_model.c, compiled as the FMU's
- * library is), so this times the very function the FMU's solver calls, without the solver
- * around it. Prints {"calls", "cpu": [seconds per call, per run], "xdot": [...]}.
+ * library is), so both modes time the very function the FMU's solver calls, without the
+ * FMU's solver around it. rhs prints {"calls", "cpu": [seconds per call, per run], "xdot"}.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -49,6 +61,17 @@
 
 #include "fmi2Functions.h"
 #include "pvpdw_model.h"
+
+/* the FMU's Runge-Kutta coefficients and stage code, for the fixed-step floor (rk8) */
+#define SOLVER_API static
+#if defined(__GNUC__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wunused-function"
+#endif
+#include "cosim_solver.c"
+#if defined(__GNUC__)
+#pragma GCC diagnostic pop
+#endif
 
 #define MAX_REC 64
 #define MAX_REPEATS 1000
@@ -255,13 +278,77 @@ static int rhs_floor(void) {
     return 0;
 }
 
+/* The generated RHS as the solver's callback, on fixed inputs and parameters. */
+typedef struct { const double *u, *p; } Fixed;
+
+static void fixed_rhs(void *ctx, const double *x, double *xdot) {
+    const Fixed *c = ctx;
+    const double *arg[pvpdw_ode_SZ_ARG] = {x, c->u, c->p};
+    double *res[pvpdw_ode_SZ_RES] = {xdot};
+    double w[pvpdw_ode_SZ_W > 0 ? pvpdw_ode_SZ_W : 1];
+    casadi_int iw[pvpdw_ode_SZ_IW > 0 ? pvpdw_ode_SZ_IW : 1];
+    pvpdw_ode(arg, res, iw, w, 0);
+}
+
+/* One stance phase of `n` fixed DOP853 steps over [0, T] from x0 into x (RHS calls added
+ * to *n_rhs). */
+static void rk8_stance(const OdeProblem *pb, const double *x0, double T, long n, double *x, long *n_rhs) {
+    double k[13][SOLVER_NX], xs[SOLVER_NX], x1[SOLVER_NX], h = T / n;
+    memcpy(x, x0, sizeof xs);
+    pb->rhs(pb->ctx, x, k[0]);
+    for (long i = 0; i < n; i++) {
+        memcpy(xs, x, sizeof xs);
+        for (int s = 1; s <= 11; s++) {
+            stage_point(x, h, &DOP_A[s], k, SOLVER_NE, xs);
+            pb->rhs(pb->ctx, xs, k[s]);
+        }
+        stage_point(x, h, &DOP_A[12], k, SOLVER_NX, x1);
+        memcpy(x, x1, sizeof x1);
+        pb->rhs(pb->ctx, x, k[0]);   /* f at the new point: the next step's first stage */
+    }
+    *n_rhs += 1 + 12 * n;
+}
+
+static int rk8_floor(void) {
+    double x0[MAX_REC], u[MAX_REC], p[MAX_REC], x[SOLVER_NX], ref[SOLVER_NX];
+    static double cpu[MAX_REPEATS];
+    long stances = arg_int("stances"), steps = arg_int("steps"), n_rhs = 0;
+    int repeats = (int)arg_int("repeats");
+    double T = arg_real("T");
+    int nx = arg_list("x", x0, MAX_REC);
+    arg_list("u", u, MAX_REC);
+    arg_list("p", p, MAX_REC);
+    if (stances < 1 || steps < 1 || repeats < 1 || repeats > MAX_REPEATS || !(T > 0) || nx != SOLVER_NX) {
+        fprintf(stderr, "bench_loop: rk8 needs stances, steps >= 1, 1 <= repeats <= %d, T > 0, "
+                "x of %d entries\n", MAX_REPEATS, SOLVER_NX);
+        return 1;
+    }
+    Fixed ctx = {u, p};
+    OdeProblem pb = {&ctx, fixed_rhs, NULL, NULL, NULL, NULL};
+    for (int r = 0; r < repeats; r++) {
+        double c0 = now(CLOCK_PROCESS_CPUTIME_ID);
+        n_rhs = 0;
+        for (long i = 0; i < stances; i++) rk8_stance(&pb, x0, T, steps, x, &n_rhs);
+        cpu[r] = (now(CLOCK_PROCESS_CPUTIME_ID) - c0) / stances;
+    }
+    long ref_rhs = 0;
+    rk8_stance(&pb, x0, T, 16 * steps, ref, &ref_rhs);
+    printf("{\"stances\": %ld, \"n_rhs\": %.17g", stances, (double)n_rhs / stances);
+    print_list("cpu", cpu, repeats, "%.9g");
+    print_list("x_end", x, SOLVER_NX, "%.17g");
+    print_list("x_ref", ref, SOLVER_NX, "%.17g");
+    printf("}\n");
+    return 0;
+}
+
 int main(int argc, char **argv) {
     n_args = argc - 1;
     args = argv + 1;
-    if (n_args > 0 && strcmp(args[0], "rhs") == 0) {
+    if (n_args > 0 && (strcmp(args[0], "rhs") == 0 || strcmp(args[0], "rk8") == 0)) {
+        int rk8 = strcmp(args[0], "rk8") == 0;
         n_args--;
         args++;
-        return rhs_floor();
+        return rk8 ? rk8_floor() : rhs_floor();
     }
     const char *path = arg("lib"), *guid = arg("guid");
     long n_steps = arg_int("steps"), warmup = arg_int("warmup"), vr_rhs = arg_int("vr_rhs");

@@ -46,9 +46,11 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
     # both FMU paths count the same evaluations: the same calls reach the same solver
     assert rows["fmpy-sim"]["n_rhs"] == rows["c-loop"]["n_rhs"]
     assert rows["fmpy-sim-eq"]["n_rhs"] == rows["c-loop-eq"]["n_rhs"]
-    # the floor is its evaluations times one call, and the tighter tol costs more evaluations
+    # the floor: 12 steps of 12 calls (and f at the start); it costs at least its calls, and
+    # 12 steps of the 8th-order formula over one stance agree with 16 x as many
     floor = rows["rk8-floor"]
-    assert floor["n_rhs"] == 144 and math.isclose(floor["seconds"], 144 * floor["extra"]["rhs_call_s"])
+    assert floor["n_rhs"] == 145 and math.isclose(floor["extra"]["rhs_calls_s"], 144 * floor["extra"]["rhs_call_s"])
+    assert floor["extra"]["stance_error"] < 1e-8
     assert rows["c-loop-eq"]["n_rhs"] > rows["c-loop"]["n_rhs"]
     assert rows["fmpy-sim-eq"]["extra"]["alpha_error_3_steps"] < 1e-9
     for key in ("c-loop-eq", "fmpy-sim-eq"):   # the ratios to the floor are computed

@@ -53,21 +53,32 @@ def driver() -> Path:
     return exe
 
 
-def run_rhs(exe: Path, calls: int, repeats: int) -> dict:
-    """The floor: CPU seconds per call of the generated right-hand side (pvpdw_ode, linked
-    into the program, compiled as the FMU's library), at the table's start state with the
-    default parameters; `repeats` runs of `calls` calls. Returns the program's JSON ("cpu":
-    seconds per call, per run; "xdot": the last result)."""
+def _floor(exe: Path, mode: str, **args) -> dict:
+    """Run a floor mode of the program at the table's start state (the quadratures at 0),
+    no inputs, the default parameters; its JSON."""
     from pvpdw_cosim import params as parameters
     from pvpdw_cosim.model import biped
     _, u, _, _ = biped.symbols()
-    args = {"calls": calls, "repeats": repeats, "x": _join([*default_state(), 0.0, 0.0]),
-            "u": _join([0.0] * u.numel()), "p": _join(float(v) for v in parameters.vector())}
-    r = subprocess.run([str(exe), "rhs", *(f"{k}={v}" for k, v in args.items())],
+    args |= {"x": _join([*default_state(), 0.0, 0.0]), "u": _join([0.0] * u.numel()),
+             "p": _join(float(v) for v in parameters.vector())}
+    r = subprocess.run([str(exe), mode, *(f"{k}={v}" for k, v in args.items())],
                        capture_output=True, text=True)
     if r.returncode != 0:
-        raise RuntimeError(f"the C floor failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
+        raise RuntimeError(f"the C floor ({mode}) failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
     return json.loads(r.stdout)
+
+
+def run_rhs(exe: Path, calls: int, repeats: int) -> dict:
+    """CPU seconds per call of the generated right-hand side (pvpdw_ode, linked into the
+    program, compiled as the FMU's library): `repeats` runs of `calls` calls ("cpu")."""
+    return _floor(exe, "rhs", calls=calls, repeats=repeats)
+
+
+def run_rk8(exe: Path, stances: int, repeats: int, steps: int, T: float) -> dict:
+    """The fixed-step 8th-order Runge-Kutta loop in C over one stance phase of duration T in
+    `steps` steps: CPU seconds per stance ("cpu", per run), RHS calls per stance ("n_rhs"),
+    the end state and that of 16 x the steps ("x_end", "x_ref")."""
+    return _floor(exe, "rk8", stances=stances, repeats=repeats, steps=steps, T=repr(float(T)))
 
 
 def record_layout(sim) -> tuple[list[int], int, int]:

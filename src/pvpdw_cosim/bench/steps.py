@@ -39,9 +39,10 @@ C_LOOP = ("c-loop", "FMU from C: same calls, dlopen")
 # (3 per decade) whose alpha error over 3 steps stays below 1e-10
 # (benchmarks/solver_accuracy.py, the "alpha 1e-10" dop853 row); the rows print the error.
 RK8_EVALS = 144
+RK8_STEPS = RK8_EVALS // 12   # DOP853's formula: 11 stages and f at the new point a step
 EQ_TOL = 2.2e-11
 REF_TOL = 1e-14
-FLOOR = ("rk8-floor", "floor: fixed-step RK8, 144 x one generated RHS call in C")
+FLOOR = ("rk8-floor", "floor: fixed-step RK8 loop in C, 12 steps of 12 RHS calls")
 SIM_EQ = ("fmpy-sim-eq", "FMU via fmpy at the floor's accuracy")
 C_EQ = ("c-loop-eq", "FMU from C at the floor's accuracy")
 
@@ -97,9 +98,15 @@ def _c_runs(ctx: Context, repeats: int, tol: float) -> dict:
     return out
 
 
+def _rk8(ctx: Context, repeats: int) -> dict:
+    """The fixed-step RK8 loop in C over the first stance phase (its T from the FMU)."""
+    stances = max(1, ctx.sizes.rhs_calls // RK8_EVALS)
+    return native.run_rk8(ctx.driver, stances, repeats, RK8_STEPS, ctx.results["fmu_first"]["T"])
+
+
 def _floor_once(ctx: Context) -> float:
-    """CPU seconds per step of the floor: RK8_EVALS x one call of the generated RHS in C."""
-    return RK8_EVALS * native.run_rhs(ctx.driver, ctx.sizes.rhs_calls, 1)["cpu"][0]
+    """CPU seconds per step of the floor: one stance of the fixed-step RK8 loop in C."""
+    return _rk8(ctx, 1)["cpu"][0]
 
 
 def _rounds(ctx: Context, sim_key: str, c_key: str, tol: float, floor_key: str | None = None) -> dict:
@@ -205,18 +212,24 @@ def _alpha_error(ctx: Context, tol: float) -> float:
 
 
 def rk8_floor(ctx: Context) -> Row:
-    """The floor: a fixed-step 8th-order Runge-Kutta at equal accuracy, RK8_EVALS x the CPU
-    time of one call of the generated right-hand side in C."""
+    """The floor: a fixed-step 8th-order Runge-Kutta at equal accuracy, run in C over the
+    first stance phase (RK8_STEPS steps); beside it RK8_EVALS x one call of the generated
+    RHS, the floor without the Runge-Kutta's own arithmetic."""
     if ctx.driver is None:
         return not_available(*FLOOR, "step", "the C loop was not built")
     m = _eq_rounds(ctx)
-    per_call = [t / RK8_EVALS for t in m["floor"]]
-    return Row(*FLOOR, median(m["floor"]), "step", n_rhs=RK8_EVALS, repeats=m["floor"],
-               extra={"rhs_call_s": median(per_call)},
-               note=f"{RK8_EVALS} RHS evaluations/step (fixed-step RK8, alpha error ~1e-10 over 3 steps, "
-                    f"issue 20) x pvpdw_ode in C: {median(per_call) * 1e9:.1f} ns/call, "
-                    f"{ctx.sizes.rhs_calls} calls/repeat, {_spread(m['floor'])} "
-                    f"(interleaved with {', '.join(m['with']['floor']) or 'nothing'})")
+    rk = _rk8(ctx, 1)
+    err = max(abs(a - b) for a, b in zip(rk["x_end"][:4], rk["x_ref"][:4]))
+    per_call = median(native.run_rhs(ctx.driver, ctx.sizes.rhs_calls, ctx.sizes.repeats)["cpu"])
+    calls = RK8_EVALS * per_call
+    return Row(*FLOOR, median(m["floor"]), "step", n_rhs=rk["n_rhs"], repeats=m["floor"],
+               extra={"rhs_call_s": per_call, "rhs_calls_s": calls, "stance_error": err},
+               note=f"DOP853's 8th-order formula, {RK8_STEPS} fixed steps over the first stance "
+                    f"(T = {ctx.results['fmu_first']['T']:.4f} s; no event location, no dense output), "
+                    f"{_spread(m['floor'])} (interleaved with {', '.join(m['with']['floor']) or 'nothing'}); "
+                    f"end-state error {err:.1e} against {16 * RK8_STEPS} steps; "
+                    f"{RK8_EVALS} x one pvpdw_ode call ({per_call * 1e9:.1f} ns) = {calls * 1e6:.2f} us, "
+                    f"the loop is {median(m['floor']) / calls:.2f}x that")
 
 
 def fmpy_sim_eq(ctx: Context) -> Row:
