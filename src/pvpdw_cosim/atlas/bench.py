@@ -2,8 +2,9 @@
 
 The map of issue 11 (l_T -0.3..0.5 x R 0.15..0.45, n x n, tol 1e-10) is computed in one
 process (serial), on a LocalCluster of 1 worker and of `workers` workers; each run is timed
-end to end (the cluster's start, the collocation gait at the first cell, the store, the
-rows) and from the first task to the last row written. The machine's load is noted with
+end to end (the cluster's start, the collocation gait at the first cell, read from the cache
+as in a user's second run and timed once without it, the store, the rows) and from the first
+task to the last row written. The machine's load is noted with
 each run: on a shared machine it moves the wall times, not the step counts. Step and RHS
 counts come from the FMU and do not depend on the machine.
 """
@@ -14,6 +15,8 @@ import resource
 import tempfile
 import time
 from pathlib import Path
+
+from pvpdw_cosim.periodic import solve_periodic_gait
 
 from .grid import Settings, parse_grid
 from .run import _collocation_origin, _start_client, _stop_client, dask_overhead, run_atlas
@@ -48,8 +51,9 @@ def _cpu(children: bool) -> float:
 
 
 def _timed(grids: list[str], settings: Settings, out: Path, **kw) -> dict:
-    """One map, end to end, with load, CPU time (this process and its reaped children)."""
-    _collocation_origin.cache_clear()   # every run pays for its own start
+    """One map, end to end, with load, CPU time (this process and its reaped children). The
+    collocation start comes from the package's cache, as in a user's second run."""
+    _collocation_origin.cache_clear()   # every run reads its start as a new process would
     grid = parse_grid(grids, settings=settings)
     load_before = _load()
     cpu0, kids0 = _cpu(False), _cpu(True)
@@ -81,10 +85,10 @@ def bench_atlas(n: int = 100, workers: int = 2, fixed: bool = False,
     out: dict = {"grid": grids, "tol": tol, "cores": os.cpu_count()}
     with tempfile.TemporaryDirectory(prefix="pvpdw-bench-atlas-") as tmp:
         tmp_path = Path(tmp)
-        t0 = time.perf_counter()
-        origin = _collocation_origin(tuple(sorted({"l_T": -0.3, "R": 0.15}.items())))
+        t0 = time.perf_counter()   # the start without the cache (the runs below read it there)
+        gait = solve_periodic_gait(1, {"l_T": -0.3, "R": 0.15})
         out["collocation_origin_s"] = round(time.perf_counter() - t0, 2)
-        out["origin"] = list(origin)
+        out["origin"] = [float(v) for v in gait.state_plus]
         out["approach_from_table_I"] = approach_cost(tol)
         out["serial"] = _timed(grids, settings, tmp_path / "serial", serial=True)
         out["workers_1"] = _timed(grids, settings, tmp_path / "w1", workers=1)

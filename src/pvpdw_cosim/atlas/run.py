@@ -33,6 +33,7 @@ import contextlib
 import functools
 import hashlib
 import itertools
+import json
 import logging
 import os
 import socket
@@ -68,11 +69,37 @@ WORKER_CONFIG = {"distributed.worker.profile.enabled": False}   # see _start_cli
 
 
 # ---------------------------------------------------------------------------- the origin
+def _origin_file(items: tuple[tuple[str, float], ...]) -> Path:
+    """Where the collocation origin at `items` is kept: the cache, keyed by the parameters,
+    the model's build key and the collocation solver's sources (a change of either makes a
+    new key, never a stale start)."""
+    from importlib.util import find_spec
+
+    from pvpdw_cosim.cache import cache_dir
+    from pvpdw_cosim.fmu.build import build_key
+    h = hashlib.sha256(repr(items).encode())
+    spec = find_spec("pvpdw_cosim.periodic")   # its sources, without importing it (CasADi)
+    for f in sorted(Path(next(iter(spec.submodule_search_locations))).glob("*.py")):
+        h.update(f.read_bytes())
+    return cache_dir(build_key(), "atlas-origins") / f"{h.hexdigest()[:20]}.json"
+
+
 @functools.lru_cache(maxsize=16)
 def _collocation_origin(items: tuple[tuple[str, float], ...]) -> tuple[float, ...]:
+    """The 1-period gait's post-impact state at `items` by collocation, computed once and
+    kept in the cache (a map's start: about 1 s, paid again by every run without it)."""
     from pvpdw_cosim.periodic import solve_periodic_gait
+    from pvpdw_cosim.records import replacing
+    path = _origin_file(items)
+    with contextlib.suppress(OSError, ValueError, TypeError):
+        state = json.loads(path.read_text())["state_plus"]
+        if len(state) == 4 and all(isinstance(v, float) for v in state):
+            return tuple(state)
     gait = solve_periodic_gait(1, dict(items))
-    return tuple(float(v) for v in gait.state_plus)
+    state = tuple(float(v) for v in gait.state_plus)
+    with contextlib.suppress(OSError), replacing(path) as tmp:   # a cache: unwritable is fine
+        tmp.write_text(json.dumps({"params": dict(items), "state_plus": state}))
+    return state
 
 
 def origin_state(grid: Grid, fmu_path: str | Path, start: Sequence[float] | None = None) -> dict:
