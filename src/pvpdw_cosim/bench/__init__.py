@@ -21,6 +21,7 @@ work a rollback (fmi2SetFMUstate) undoes is read before the rollback and added b
 """
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections.abc import Callable
@@ -28,7 +29,7 @@ from pathlib import Path
 
 from pvpdw_cosim.bench import native, report, steps, tasks
 from pvpdw_cosim.bench.core import Context, Row, Sizes
-from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.errors import BuildError, InputError
 from pvpdw_cosim.progress import Progress
 
 __all__ = ["ALL_ROWS", "QUICK_SKIP", "Context", "Row", "Sizes", "run"]
@@ -76,8 +77,10 @@ def run(sizes: Sizes, only: list[str] | None = None, skip: list[str] | None = No
     path = Path(fmu) if fmu else ensure_fmu()
     if not path.exists():
         raise InputError(f"no FMU at {path}")
-    native_rows = ("c-loop", "rk8-floor", "c-loop-eq", "atlas")
-    driver = native.driver() if set(native_rows) & set(keys) else None   # fails before any row runs
+    driver = native.driver() if {"c-loop", "rk8-floor", "c-loop-eq"} & set(keys) else None   # fails first
+    if driver is None and "atlas" in keys:   # the atlas's C-loop share only: n/a without it
+        with contextlib.suppress(BuildError):
+            driver = native.driver()
     rows: list[Row] = []
     # one bar over the rows (its total is reached when the last row is done); the rows' own
     # lines go above it, or to `log` when a caller gives one
