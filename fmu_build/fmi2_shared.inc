@@ -1,23 +1,27 @@
 /*
- * What the FMI layers (fmi2_biped.c, fmi2_controller.c) do alike: the FMU state, the status
- * calls, the range check of a Real and the calls both answer the same way. Included by them
+ * What the FMI 2.0 layers (fmi2_biped.c, fmi2_controller.c) do alike: the status calls and
+ * the calls both answer the same way, and the FMI 2.0 names of the FMU-state functions and
+ * the Real range check of fmu_state.inc (shared with the FMI 3.0 layers). Included by them
  * (after their helpers), not compiled on its own.
- *
- * An FMU state is a copy of the first STATE_BYTES bytes of the instance (everything that
- * changes while it runs; no pointers). Serialized, it carries a header with a magic number,
- * the size, the GUID and a checksum, so bytes of another build, truncated or changed bytes
- * are refused.
  *
  * The including layer defines before it:
  *   INSTANCE                      its instance type (a struct with `cb`, the callbacks)
+ *   LAYER_TYPE, GLUE_STATUS, GLUE_OK, GLUE_ERROR   (fmu_state.inc)
  *   STATE_BYTES, SERIAL_MAGIC     the size of the state and the magic number
  *   CHECK_MODE(m, fn, allowed)    1 if the call is allowed now, else 0 (and a logged error)
  *   FAIL(m, ...)                  logs an error and is fmi2Error
  *   ST_ANY                        every mode (each one bit) an instance can be in
  *   TYPE_OFFERED(t), TYPES_OFFERED   whether it offers fmi2Type t; those types in words
  *   DO_STEP_STATUS(m), LAST_SUCCESSFUL_TIME(m), TERMINATED(m)   the status values
- *   set_defaults(m), logmsg, the instance fields mode, type, logging_on, cb, instance_name;
- *   REAL_* and MODEL_* (model_vars.h)
+ *   set_defaults(m), logmsg, the instance fields mode, type, logging_on, cb, instance_name,
+ *   r, bv, start_file (not part of the FMU state); REAL_*, BOOLEAN_* and MODEL_* (model_vars.h)
+ *
+ * Start values from the FMU's resources: resources/start_values.txt, if there, holds lines
+ * "NAME VALUE" (a Real, or true/false for a Boolean; # starts a comment) that replace the
+ * built-in start values of parameters, settings, start-state parameters, states and inputs,
+ * at instantiation and at every reset. An SSP archive's copy of the FMU carries the system's
+ * values so (pvpdw_cosim.systems.ssp): an importer that applies no parameter set (ecos's
+ * plain init()) runs the system as it is. A bad line refuses the instance, naming it.
  */
 
 /* ------------------------------------------------------------------ instance */
@@ -36,11 +40,83 @@ static fmi2Component refuse_instance(const fmi2CallbackFunctions *f, fmi2String 
     return NULL;
 }
 
+static const char *real_check(int vr, double v, char *buf, size_t n);
+
+/* The file `leaf` in the resources folder of `uri` (file:///path, file:/path, file://host/path;
+ * percent-escapes decoded) into out; 0 if the URI is no file URI or too long. */
+static int resource_file(const char *uri, const char *leaf, char *out, size_t n) {
+    size_t k = 0;
+    if (!uri || strncmp(uri, "file:", 5) != 0) return 0;
+    uri += 5;
+    if (uri[0] == '/' && uri[1] == '/') {
+        uri += 2;
+        while (*uri && *uri != '/') uri++;   /* the host (empty, or localhost) */
+    }
+    for (; *uri && k + 1 < n; k++) {
+        unsigned hex;
+        static const char HEX[] = "0123456789abcdefABCDEF";
+        if (uri[0] == '%' && uri[1] && uri[2] && strchr(HEX, uri[1]) && strchr(HEX, uri[2]) &&
+            sscanf(uri + 1, "%2x", &hex) == 1) { out[k] = (char)hex; uri += 3; }
+        else out[k] = *uri++;
+    }
+    if (*uri) return 0;
+    if (k > 2 && out[0] == '/' && out[2] == ':') {   /* file:///C:/... : the path is C:/... */
+        memmove(out, out + 1, --k);
+    }
+    while (k > 0 && out[k - 1] == '/') k--;
+    if ((size_t)snprintf(out + k, n - k, "/%s", leaf) >= n - k) return 0;
+    return 1;
+}
+
+/* Apply m->start_file (if any) to m; 0 with the reason in err if a line is not a start value. */
+static int apply_start_values(INSTANCE *m, char *err, size_t n) {
+    char line[512], name[256], text[128], why[400];
+    int lineno = 0;
+    FILE *f = m->start_file[0] ? fopen(m->start_file, "r") : NULL;
+    if (!f) return 1;   /* none: the built-in start values */
+    while (fgets(line, sizeof line, f)) {
+        int vr = -1, kind, got = sscanf(line, "%255s %127s", name, text);
+        lineno++;
+        if (got < 1 || name[0] == '#') continue;
+        for (int i = 0; i < N_REAL && vr < 0; i++) if (!strcmp(REAL_NAME[i], name)) vr = i;
+        for (int i = 0; i < N_BOOLEAN && vr < 0; i++)
+            if (!strcmp(BOOLEAN_NAME[i], name)) vr = VR_BOOLEAN_BASE + i;
+        kind = vr >= 0 && vr < N_REAL ? REAL_KIND[vr] : -1;
+        if (got < 2) snprintf(why, sizeof why, "%.200s has no value", name);
+        else if (vr < 0) snprintf(why, sizeof why, "%.200s is not a Real or Boolean variable of %.60s", name,
+                                  MODEL_IDENTIFIER_STR);
+        else if (vr >= N_REAL) {
+            if (strcmp(text, "true") && strcmp(text, "false"))
+                snprintf(why, sizeof why, "%.200s = %.60s: a Boolean is true or false", name, text);
+            else { m->bv[vr - VR_BOOLEAN_BASE] = !strcmp(text, "true"); continue; }
+        } else if (kind != KIND_PARAMETER && kind != KIND_SETTING && kind != KIND_START && kind != KIND_STATE
+                   && kind != KIND_INPUT) snprintf(why, sizeof why, "%.200s has no start value to set", name);
+        else {
+            char *end;
+            double v = strtod(text, &end);
+            if (*end || end == text) snprintf(why, sizeof why, "%.200s = %.60s is not a number", name, text);
+            else if (!real_check(vr, v, why, sizeof why)) {
+                m->r[vr] = v;
+#if N_START > 0
+                for (int i = 0; i < N_START; i++) if (START_PARAM_VR[i] == vr) m->r[START_STATE_VR[i]] = v;
+#endif
+                continue;
+            }
+        }
+        snprintf(err, n, "%.500s line %d: %.400s", m->start_file, lineno, why);
+        fclose(f);
+        return 0;
+    }
+    fclose(f);
+    return 1;
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn) {
     INSTANCE *m;
-    (void)resources; (void)visible;
+    char err[1024];
+    (void)visible;
     if (!functions) return NULL; /* no logger to tell */
     if (!functions->allocateMemory || !functions->freeMemory)
         return refuse_instance(functions, name, "the allocateMemory and freeMemory callbacks are required");
@@ -57,7 +133,13 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : MODEL_IDENTIFIER_STR);
     m->type = type;
     m->logging_on = loggingOn ? 1 : 0;
+    if (!resource_file(resources, "start_values.txt", m->start_file, sizeof m->start_file))
+        m->start_file[0] = 0;   /* no resources folder to read: the built-in start values */
     set_defaults(m);
+    if (!apply_start_values(m, err, sizeof err)) {
+        functions->freeMemory(m);
+        return refuse_instance(functions, name, "%s", err);
+    }
     m->mode = ST_INSTANTIATED;
     return m;
 }
@@ -68,97 +150,33 @@ void fmi2FreeInstance(fmi2Component c) {
 }
 
 /* ------------------------------------------------------------------ FMU state */
-typedef struct { unsigned magic, bytes; char guid[48]; unsigned long long checksum; } SerialHeader;
-
-/* Whether bytes can be a state of this layer: its mode is one of the modes, its type offered. */
-static int state_plausible(const void *state) {
-    int mode;
-    fmi2Type type;
-    memcpy(&mode, (const char *)state + offsetof(INSTANCE, mode), sizeof mode);
-    memcpy(&type, (const char *)state + offsetof(INSTANCE, type), sizeof type);
-    return mode > 0 && (mode & (mode - 1)) == 0 && (mode & ST_ANY) == mode && TYPE_OFFERED(type);
-}
-
-static unsigned long long fnv1a(const unsigned char *p, size_t n) {
-    unsigned long long h = 1469598103934665603ULL;
-    for (size_t i = 0; i < n; i++) h = (h ^ p[i]) * 1099511628211ULL;
-    return h;
-}
+#define STATE_ALLOC(m, n) ((m)->cb.allocateMemory(1, (n)))
+#define STATE_FREE(m, p) ((m)->cb.freeMemory(p))
+#include "fmu_state.inc"
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    INSTANCE *m = (INSTANCE *)c;
-    if (!CHECK_MODE(m, "fmi2GetFMUstate", ST_ANY)) return fmi2Error;
-    if (!state) return FAIL(m, "fmi2GetFMUstate: null pointer");
-    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
-    if (!*state) return FAIL(m, "fmi2GetFMUstate: out of memory");
-    memcpy(*state, m, STATE_BYTES);
-    return fmi2OK;
+    return state_get((INSTANCE *)c, "fmi2GetFMUstate", state);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
-    INSTANCE *m = (INSTANCE *)c;
-    if (!CHECK_MODE(m, "fmi2SetFMUstate", ST_ANY)) return fmi2Error;
-    if (!state) return FAIL(m, "fmi2SetFMUstate: null state");
-    if (!state_plausible(state)) return FAIL(m, "fmi2SetFMUstate: not a state of this FMU");
-    if (((const INSTANCE *)state)->type != m->type) return FAIL(m, "fmi2SetFMUstate: state of another interface type");
-    memcpy(m, state, STATE_BYTES);
-    return fmi2OK;
+    return state_set((INSTANCE *)c, "fmi2SetFMUstate", state);
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    INSTANCE *m = (INSTANCE *)c;
-    if (!m) return fmi2Error;
-    if (state && *state) {
-        m->cb.freeMemory(*state);
-        *state = NULL;
-    }
-    return fmi2OK;
+    return state_free((INSTANCE *)c, state);
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
-    INSTANCE *m = (INSTANCE *)c;
     (void)state;
-    if (!CHECK_MODE(m, "fmi2SerializedFMUstateSize", ST_ANY)) return fmi2Error;
-    if (!size) return FAIL(m, "fmi2SerializedFMUstateSize: null pointer");
-    *size = sizeof(SerialHeader) + STATE_BYTES;
-    return fmi2OK;
+    return state_size((INSTANCE *)c, "fmi2SerializedFMUstateSize", size);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
-    INSTANCE *m = (INSTANCE *)c;
-    SerialHeader h;
-    if (!CHECK_MODE(m, "fmi2SerializeFMUstate", ST_ANY)) return fmi2Error;
-    if (!state || !bytes) return FAIL(m, "fmi2SerializeFMUstate: null pointer");
-    if (size < sizeof h + STATE_BYTES) return FAIL(m, "fmi2SerializeFMUstate: buffer of %zu bytes is too small", size);
-    memset(&h, 0, sizeof h);
-    h.magic = SERIAL_MAGIC;
-    h.bytes = (unsigned)STATE_BYTES;
-    snprintf(h.guid, sizeof h.guid, "%s", MODEL_GUID);
-    h.checksum = fnv1a((const unsigned char *)state, STATE_BYTES);
-    memcpy(bytes, &h, sizeof h);
-    memcpy(bytes + sizeof h, state, STATE_BYTES);
-    return fmi2OK;
+    return state_serialize((INSTANCE *)c, "fmi2SerializeFMUstate", state, bytes, size);
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
-    INSTANCE *m = (INSTANCE *)c;
-    SerialHeader h;
-    char guid[sizeof h.guid];
-    if (!CHECK_MODE(m, "fmi2DeSerializeFMUstate", ST_ANY)) return fmi2Error;
-    if (!bytes || !state) return FAIL(m, "fmi2DeSerializeFMUstate: null pointer");
-    if (size != sizeof h + STATE_BYTES) return FAIL(m, "fmi2DeSerializeFMUstate: %zu bytes is not a state of this FMU", size);
-    memcpy(&h, bytes, sizeof h);
-    memset(guid, 0, sizeof guid); /* the whole field, zero padding included, as written */
-    snprintf(guid, sizeof guid, "%s", MODEL_GUID);
-    if (h.magic != SERIAL_MAGIC || h.bytes != STATE_BYTES || memcmp(h.guid, guid, sizeof guid) != 0)
-        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU (GUID %s)", MODEL_GUID);
-    if (h.checksum != fnv1a((const unsigned char *)bytes + sizeof h, STATE_BYTES) ||
-        !state_plausible(bytes + sizeof h))
-        return FAIL(m, "fmi2DeSerializeFMUstate: the bytes are corrupted (checksum or content does not match)");
-    if (!*state) *state = m->cb.allocateMemory(1, STATE_BYTES);
-    if (!*state) return FAIL(m, "fmi2DeSerializeFMUstate: out of memory");
-    memcpy(*state, bytes + sizeof h, STATE_BYTES);
-    return fmi2OK;
+    return state_deserialize((INSTANCE *)c, "fmi2DeSerializeFMUstate", bytes, size, state);
 }
 
 /* ------------------------------------------------------------------ status */
@@ -216,21 +234,6 @@ fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2Stri
 }
 
 /* ------------------------------------------------------------------ alike in both layers */
-static const char *real_check(int vr, double v, char *buf, size_t n) {
-    const double lo = REAL_MIN[vr], hi = REAL_MAX[vr];
-    if (!isfinite(v)) {
-        snprintf(buf, n, "%s = %g is not a finite number", REAL_NAME[vr], v);
-        return buf;
-    }
-    if ((!isnan(lo) && (REAL_MIN_EXCL[vr] ? v <= lo : v < lo)) ||
-        (!isnan(hi) && (REAL_MAX_EXCL[vr] ? v >= hi : v > hi))) {
-        snprintf(buf, n, "%s = %g is outside its valid range %c%g, %g%c", REAL_NAME[vr], v,
-                 REAL_MIN_EXCL[vr] ? '(' : '[', lo, hi, REAL_MAX_EXCL[vr] ? ')' : ']');
-        return buf;
-    }
-    return NULL;
-}
-
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     INSTANCE *m = (INSTANCE *)c;
     if (!CHECK_MODE(m, "fmi2EnterInitializationMode", ST_INSTANTIATED)) return fmi2Error;
@@ -240,8 +243,10 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Reset(fmi2Component c) {
     INSTANCE *m = (INSTANCE *)c;
+    char err[1024];
     if (!m) return fmi2Error;
     set_defaults(m);
+    if (!apply_start_values(m, err, sizeof err)) return FAIL(m, "fmi2Reset: %s", err);
     m->mode = ST_INSTANTIATED;
     return fmi2OK;
 }
