@@ -3,7 +3,7 @@
 Layers, bottom to top (a module may import from its own layer and the ones below):
     0 model            the variable table and the CasADi equations
     1 foundations      errors, params, presets, cycle, records, progress
-    2 the FMU          fmu/ (codegen, description, build), fmi_logging
+    2 the FMU          fmu/ (codegen, description, build), fmi_logging, fmi_binding
     3 the runner       simulate (Simulator: the FMU through fmpy)
     4 analyses         steady/ (by simulation), periodic/ (BVPs)
     5 products         plots/, export/, conformance/, systems/, atlas/, walkers/, robustness/
@@ -23,7 +23,7 @@ SRC = ROOT / "src" / "pvpdw_cosim"
 LAYERS = {
     "model": 0,
     "errors": 1, "params": 1, "presets": 1, "cycle": 1, "records": 1, "progress": 1, "cache": 1,
-    "fmu": 2, "fmi_logging": 2,
+    "fmu": 2, "fmi_logging": 2, "fmi_binding": 2,
     "simulate": 3,
     "steady": 4, "periodic": 4,
     "plots": 5, "export": 5, "conformance": 5, "systems": 5, "atlas": 5, "walkers": 5,

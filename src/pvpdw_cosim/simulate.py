@@ -11,22 +11,20 @@ MAX_TIME simulated seconds) is refused before it starts.
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import shutil
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from ctypes import byref
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import fmpy
 import numpy as np
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2Discard, fmi2Integer, fmi2Real, fmi2True, fmi2ValueReference, fmi2Warning
 
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim import presets
-from pvpdw_cosim.errors import DataError, FMUError, InputError
-from pvpdw_cosim.fmi_logging import make_callbacks, release
+from pvpdw_cosim.errors import DataError, FMUError, InputError, PvpdwError
+from pvpdw_cosim.fmi_binding import REAL, Instance
 from pvpdw_cosim.fmu.build import ensure_fmu
 from pvpdw_cosim.model.variables import load
 from pvpdw_cosim.params import STATES
@@ -54,6 +52,9 @@ MAX_TIME = 1e6              # simulated seconds of one run (about 10^6 steps)
 # a per-step input schedule takes effect this long after the heel strike that starts the step
 # (the swing foot cannot strike again that soon; the inputs change only where they differ)
 SCHEDULE_LAG = 1e-9
+# with FMI 3 early return a communication step ends at the next heel strike; it is at most
+# this long, so a run without a stop time still comes back to Python (Ctrl-C) now and then
+FMI3_HORIZON = 10.0
 Schedule = Sequence[Mapping[str, float] | float] | Callable[[int], Mapping[str, float] | float]
 
 SERIES = ("theta1", "theta2", "dtheta1", "dtheta2", "work", "abs_work", "theta3", "thetaH", "u1", "u2", "E", "power",
@@ -90,50 +91,52 @@ def json_record(rec: Mapping) -> dict:
 
 
 class Simulator:
-    """A reusable co-simulation instance of the biped FMU."""
+    """A reusable co-simulation instance of the biped FMU (FMI 2.0 or 3.0).
 
-    def __init__(self, fmu_path: str | Path | None = None, logging: bool = False) -> None:
-        self.fmu = None
-        self.path = Path(fmu_path) if fmu_path else ensure_fmu()
+    `run` walks a whole run; the stepping API walks one heel strike at a time:
+    `start(...)`, then `step_to_strike()` (the next heel strike's record, None when the run
+    ended: `fell`, `reason`), `set_inputs(...)` between steps, `advance(h)` for a fixed time,
+    `record()` and `step_count`.
+    """
+
+    def __init__(self, fmu_path: str | Path | None = None, logging: bool = False,
+                 fmi_version: int | None = None) -> None:
+        self.inst: Instance | None = None
+        self.path = Path(fmu_path) if fmu_path else ensure_fmu(**({"fmi_version": fmi_version} if fmi_version else {}))
         self.md = read_fmu(self.path)
-        self._unzip = fmpy.extract(str(self.path))
+        self.unzip_dir = fmpy.extract(str(self.path))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.types = {v.name: v.type for v in self.md.modelVariables}
         self.messages: list[tuple[int, str, str]] = []
         messages = self.messages
-        self._callbacks, self._log_key = make_callbacks(lambda *m: messages.append(m))
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._unzip,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName="pvpdw")
         try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
-        except Exception:   # fmpy says only "Failed to instantiate model"; the FMU says why
-            release(self._log_key)
-            shutil.rmtree(self._unzip, ignore_errors=True)
-            self.fmu = None
+            self.inst = Instance(self.md, self.unzip_dir, "pvpdw", lambda *m: messages.append(m), logging,
+                                 label=str(self.path))
+        except PvpdwError as e:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
             why = "; ".join(m for s, _, m in messages if s != 0) or "no message from the FMU"
-            raise FMUError(f"{self.path}: fmi2Instantiate failed: {why}") from None
+            raise type(e)(f"{e}: {why}") from None
+        self.fmi_version = self.inst.version
         self._fresh = True
-        # The per-communication-step calls go straight to the binary with buffers made once:
-        # fmpy's wrappers cost more than the FMU's own work for a step (see benchmarks/).
-        dll, self._c = self.fmu.dll, self.fmu.component
-        self._doStep, self._getInteger, self._getReal = dll.fmi2DoStep, dll.fmi2GetInteger, dll.fmi2GetReal
-        self._getState = dll.fmi2GetFMUstate
-        step_vrs = [self.vr[n] for n in RECORD_VARIABLES]
-        self._step_vrs = (fmi2ValueReference * len(step_vrs))(*step_vrs)
-        self._step_buf = (fmi2Real * len(step_vrs))()
-        self._count_vr = (fmi2ValueReference * 1)(self.vr["step_count"])
-        self._count_buf = (fmi2Integer * 1)()
-        self._series_names = [n for n in SERIES if self.types[n] == "Real"]
+        self._record_values = self.inst.values(RECORD_VARIABLES)
+        self._count_values = self.inst.values(["step_count"])
+        self._series_names = [n for n in SERIES if self.inst.kind(n) == REAL]
+        self._series_values = self.inst.values(self._series_names)
+        self._saved = None
+        self.time, self.fell, self.reason, self._count, self._held = 0.0, False, None, 0, {}
+
+    @property
+    def fmu(self):
+        """fmpy's FMU2Slave or FMU3Slave under this Simulator (None once closed)."""
+        return self.inst.fmu if self.inst is not None else None
 
     # ------------------------------------------------------------------ plumbing
     def close(self) -> None:
         """Free the instance and delete the extracted FMU (a closed Simulator refuses runs)."""
-        if self.fmu is not None:
-            self.fmu.freeInstance()
-            release(self._log_key)
-            self.fmu = None
-            shutil.rmtree(self._unzip, ignore_errors=True)
+        if self.inst is not None:
+            self._free_saved()
+            self.inst.free()
+            self.inst = None
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
     def __enter__(self) -> Simulator:
         return self
@@ -142,7 +145,7 @@ class Simulator:
         self.close()
 
     def _open(self) -> None:
-        if self.fmu is None:
+        if self.inst is None:
             raise InputError("this Simulator is closed (close() or the end of its `with` block "
                              "freed its FMU instance); make a new Simulator")
 
@@ -150,67 +153,145 @@ class Simulator:
         with contextlib.suppress(Exception):   # at interpreter exit fmpy may already be gone
             self.close()
 
-    def _set(self, values: Mapping[str, float]) -> None:
-        for name, value in values.items():
-            if self.types[name] == "Boolean":
-                self.fmu.setBoolean([self.vr[name]], [bool(value)])
-            else:
-                self.fmu.setReal([self.vr[name]], [float(value)])
+    def _free_saved(self) -> None:
+        if self._saved is not None:
+            self.inst.free_state(self._saved)
+            self._saved = None
 
     def start(self, state: Sequence[float] | None = None, params: Mapping[str, float] | None = None,
               tol: float | None = None, u_ext: Sequence[float] = (0.0, 0.0),
               inputs: Mapping[str, float] | None = None) -> None:
         """Reset the instance and initialize it at `state` (post-impact) with `params`;
         `u_ext` are the torques (u1_ext, u2_ext), `inputs` sets other inputs by name (e.g.
-        dphi), held over the run."""
+        dphi), held until `set_inputs` changes them."""
         self._open()
         params = parameters.check(params)
         tol = resolve_tol(params, tol)
         params.pop("tol", None)
         state = parameters.check_state(state) if state is not None else presets.start_state(params)
         u_ext = _inputs(u_ext)
+        others = _other_inputs(inputs)
         if not self._fresh:
-            self.fmu.reset()
+            self._free_saved()
+            self.inst.reset()
         self._fresh = False
         self.messages.clear()
-        self._set(params)
-        self._set({"tol": tol, **dict(zip(TORQUES, u_ext)), **_other_inputs(inputs)})
-        self._set(dict(zip(STATES, state)))
-        self.fmu.setupExperiment(startTime=0.0)
+        self._held = {**{n: float(load()[n].start) for n in INPUTS}, **dict(zip(TORQUES, u_ext)), **others}
+        self.inst.set(params)
+        self.inst.set({"tol": tol, **dict(zip(TORQUES, u_ext)), **others})
+        self.inst.set(dict(zip(STATES, state)))
         try:
-            self.fmu.enterInitializationMode()
-            self.fmu.exitInitializationMode()
-        except FMICallException:
+            self.inst.initialize(0.0)
+        except FMUError:
             raise InputError(self.last_message() or "the FMU refused the initial values") from None
-        self.time = 0.0
+        self.time, self.fell, self.reason, self._count = 0.0, False, None, 0
+        self._h_gait = FIRST_COMM_STEP
 
     def last_message(self) -> str | None:
         bad = [m for s, _, m in self.messages if s != 0]
         return bad[-1] if bad else None
 
     def get(self, names: Iterable[str]) -> list[float]:
+        """The FMU's values of `names` now."""
         self._open()
-        names = list(names)
-        return list(self.fmu.getReal([self.vr[n] for n in names]))
+        return self.inst.get(list(names))
 
-    def _advance(self, h: float) -> bool:
-        """One communication step; False when the FMU ended the run (fmi2Discard)."""
-        status = self._doStep(self._c, self.time, h, fmi2True)
-        if status == fmi2Discard:
-            self.time = self.fmu.getRealStatus(2)  # fmi2LastSuccessfulTime
+    def set_inputs(self, inputs: Mapping[str, float]) -> None:
+        """Hold the inputs `inputs` (NAME -> value: dh, dphi, u1_ext, ...) from now on; only
+        those that change are set."""
+        self._open()
+        self._set_changed(_entry(inputs))
+
+    def _set_changed(self, values: Mapping[str, float]) -> dict[str, float]:
+        change = {k: v for k, v in values.items() if self._held[k] != v}
+        if change:
+            self.inst.set(change)
+            self._held.update(change)
+        return change
+
+    @property
+    def step_count(self) -> int:
+        """Heel strikes since `start`."""
+        self._count_values.read()
+        return self._count_values.buf[0]
+
+    def record(self) -> dict:
+        """The record of the last heel strike (the keys of STEP_FIELDS and state_plus)."""
+        self._open()
+        self._record_values.read()
+        return make_record(self._record_values.buf[:])
+
+    def _end(self) -> None:
+        self.fell = True
+        self.reason = self.last_message()
+
+    def advance(self, h: float) -> bool:
+        """Simulate h seconds, through any heel strikes; False when the run ended (a fall)."""
+        self._open()
+        if self.fell:
             return False
-        if status > fmi2Warning:
-            raise FMUError(self.last_message() or f"fmi2DoStep returned status {status}")
-        self.time += h
-        return True
+        target = self.time + h
+        while True:
+            ended, self.time = self.inst.do_step(self.time, target - self.time)
+            if ended:
+                self._end()
+                return False
+            if self.time >= target - 1e-12 or not self.inst.early_return:
+                return True
 
-    def _step_count(self) -> int:
-        self._getInteger(self._c, self._count_vr, 1, self._count_buf)
-        return self._count_buf[0]
+    def step_to_strike(self, t_end: float | None = None, then: Mapping[str, float] | None = None) -> dict | None:
+        """Simulate to the next heel strike and return its record, or None when the run ended
+        first (a fall: `fell` and `reason`) or `t_end` came first. A fall in the step of the
+        strike returns the record and ends the run (the next call returns None).
 
-    def _record(self) -> dict:
-        self._getReal(self._c, self._step_vrs, len(self._step_buf), self._step_buf)
-        return make_record(self._step_buf[:])
+        `then` are the inputs of the next step (as `set_inputs`), set at the strike: with
+        FMI 3 early return exactly there; with FMI 2, SCHEDULE_LAG after it, by redoing the
+        communication step that held it from the FMU state saved before it. With FMI 2 a
+        communication step that holds two heel strikes is redone in halves.
+        """
+        self._open()
+        change = _entry(then) if then else {}
+        t_stop = math.inf if t_end is None else t_end
+        inst = self.inst
+        while not self.fell and self.time < t_stop - 1e-12:
+            if inst.early_return:
+                h = min(t_stop - self.time, FMI3_HORIZON)
+                ended, self.time = inst.do_step(self.time, h)
+                new = self.step_count
+            else:
+                h = min(self._h_gait, t_stop - self.time)
+                self._saved = inst.save_state(self._saved)
+                ended, self.time = inst.do_step(self.time, h)
+                new = self.step_count
+                if not ended and new > self._count + 1:   # two heel strikes: redo it in halves
+                    inst.restore_state(self._saved)
+                    self.time -= h
+                    self._h_gait = h / 2
+                    continue
+            if new > self._count:
+                rec = self.record()
+                self._count = new
+                if not ended and {k: v for k, v in change.items() if self._held[k] != v}:
+                    ended = not self._apply_at_strike(h, rec["t_impact"], change)
+                self._h_gait = max(COMM_STEP_FRACTION * rec["T"], MIN_COMM_STEP)
+                if ended:
+                    self._end()
+                return rec
+            if ended:
+                self._end()
+        return None
+
+    def _apply_at_strike(self, h: float, t_strike: float, change: Mapping[str, float]) -> bool:
+        """Set the next step's inputs at the heel strike just recorded; False on a fall. FMI 2:
+        redo the communication step that held it up to SCHEDULE_LAG after it first."""
+        ok = True
+        if not self.inst.early_return:
+            self.inst.restore_state(self._saved)
+            self.time -= h
+            ended, self.time = self.inst.do_step(self.time, t_strike + SCHEDULE_LAG - self.time)
+            ok = not ended
+        self._set_changed(change)
+        return ok
 
     # ------------------------------------------------------------------ runs
     def run(self, n_steps: int | None = None, t_end: float | None = None,
@@ -227,105 +308,78 @@ class Simulator:
         the floor step the k-th heel strike of the run lands on. Inputs it does not name keep
         their values; a sequence shorter than the run leaves the last values on. An input is
         set only when its value changes, so a schedule of zeros gives the run without one.
+        It is the loop `step_to_strike(then=schedule[k + 1])` after `set_inputs(schedule[0])`.
 
-        Without `series_dt` the communication step follows the gait (0.8 of the last step
-        period), and a step that holds two heel strikes is redone in halves from a saved
-        FMU state, so no step's record is missed. Results do not depend on the communication
-        step: the FMU's solver reads communication points off its dense output.
+        Without `series_dt` the run goes from heel strike to heel strike (`step_to_strike`).
+        Results do not depend on the communication step: the FMU's solver reads
+        communication points off its dense output.
         """
         self._open()
         check_run_size(n_steps, t_end, series_dt)
         if stop is not None and not callable(stop):
             raise InputError(f"stop must be a function of the step records, not {type(stop).__name__}")
+        if schedule is not None and series_dt:
+            raise InputError("a per-step input schedule follows the heel strikes; it cannot be used "
+                             "with series_dt (run without a time series)")
+        plan = _schedule_at(schedule)
         self.start(state, params, tol, u_ext, inputs)
-        plan, held = self._schedule(schedule, series_dt, u_ext, inputs)
+        self._set_changed(plan(0))
         run = Run()
-        t_stop = math.inf if t_end is None else t_end
         n_max = math.inf if n_steps is None else n_steps
+        with _gc_off():
+            if series_dt:
+                run.series = self._series_run(run, n_max, t_end, series_dt, stop)
+            else:
+                while len(run.steps) < n_max:
+                    rec = self.step_to_strike(t_end, then=plan(len(run.steps) + 1) if schedule is not None else None)
+                    if rec is None:
+                        break
+                    run.steps.append(rec)
+                    if stop is not None and not self.fell and stop(run.steps):
+                        break
+        self._free_saved()
+        run.fell, run.reason = self.fell, self.reason
+        run.end_time = self.time
+        run.state = tuple(self.get(STATES))
+        return run
+
+    def _series_run(self, run: Run, n_max: float, t_end: float | None, series_dt: float,
+                    stop: Callable[[list[dict]], bool] | None) -> dict[str, np.ndarray]:
+        """Communication steps of series_dt, a sample after each; records as they come."""
+        t_stop = math.inf if t_end is None else t_end
         samples: list[list[float]] = []
         counts: list[int] = []
         times: list[float] = []
 
         def sample() -> None:
             times.append(self.time)
-            samples.append(self.get(self._series_names))
-            counts.append(self._step_count())
+            self._series_values.read()
+            samples.append(self._series_values.buf[:])
+            counts.append(self.step_count)
 
-        if series_dt:
-            sample()
-        count = 0
-        h_gait = FIRST_COMM_STEP
-        saved = None
-        while count < n_max and self.time < t_stop - 1e-12:
-            h = series_dt or h_gait
-            h = min(h, t_stop - self.time)
-            if not series_dt:
-                saved = self._save_state(saved)
-            ok = self._advance(h)
-            new = self._step_count()
-            if ok and new > count + 1:
-                if series_dt:
+        sample()
+        ended = False
+        while len(run.steps) < n_max and self.time < t_stop - 1e-12:
+            target = self.time + min(series_dt, t_stop - self.time)
+            while True:   # one sample step; with early return, one call per heel strike in it
+                ended, self.time = self.inst.do_step(self.time, target - self.time)
+                new = self.step_count
+                if not ended and new > len(run.steps) + 1:
                     raise InputError(f"series_dt = {series_dt} s holds two heel strikes (at t = "
                                      f"{self.time:.6g} s); use a shorter series_dt")
-                # two heel strikes in one communication step: redo it in halves
-                self.fmu.setFMUstate(saved)
-                self.time -= h
-                h_gait = h / 2
-                continue
-            if new > count:
-                run.steps.append(self._record())
-                count = new
-                change = {k: v for k, v in plan(count).items() if held[k] != v}
-                if change and ok:
-                    ok = self._apply_at_strike(saved, h, run.steps[-1]["t_impact"], change)
-                    held.update(change)
-                h_gait = max(COMM_STEP_FRACTION * run.steps[-1]["T"], MIN_COMM_STEP)
-                if stop is not None and ok and stop(run.steps):
-                    n_max = count
-            if series_dt:
-                sample()
-            if not ok:
-                run.fell = True
-                run.reason = self.last_message()
+                if new > len(run.steps) and len(run.steps) < n_max:
+                    run.steps.append(self.record())
+                    if stop is not None and not ended and stop(run.steps):
+                        n_max = len(run.steps)
+                if ended or not self.inst.early_return or self.time >= target - 1e-12:
+                    break
+            sample()
+            if ended:
+                self._end()
                 break
-        if saved is not None:
-            self.fmu.freeFMUstate(saved)
-        run.end_time = self.time
-        run.state = tuple(self.get(STATES))
-        if series_dt:
-            arr = np.array(samples)
-            run.series = {"time": np.array(times), **{n: arr[:, i] for i, n in enumerate(self._series_names)},
-                          "step_count": np.array(counts)}
-        return run
-
-    def _schedule(self, schedule, series_dt, u_ext, inputs) -> tuple[Callable[[int], dict], dict]:
-        """The schedule's k -> inputs and the inputs held now, step 0's set (where they differ)."""
-        if schedule is not None and series_dt:
-            raise InputError("a per-step input schedule follows the heel strikes; it cannot be used "
-                             "with series_dt (run without a time series)")
-        plan = _schedule_at(schedule)
-        held = {**{n: float(load()[n].start) for n in INPUTS}, **dict(zip(TORQUES, _inputs(u_ext))),
-                **_other_inputs(inputs)}
-        first = {k: v for k, v in plan(0).items() if held[k] != v}
-        self._set(first)
-        held.update(first)
-        return plan, held
-
-    def _apply_at_strike(self, saved, h: float, t_strike: float, change: Mapping[str, float]) -> bool:
-        """Redo the communication step that held a heel strike up to just after it
-        (SCHEDULE_LAG), then set the next step's inputs `change`; False on a fall."""
-        self.fmu.setFMUstate(saved)
-        self.time -= h
-        ok = self._advance(t_strike + SCHEDULE_LAG - self.time)
-        self._set(change)
-        return ok
-
-    def _save_state(self, state):
-        """Save the FMU state, into the buffer of `state` when there is one (the FMU reuses it)."""
-        if state is None:
-            return self.fmu.getFMUstate()
-        self._getState(self._c, byref(state))
-        return state
+        arr = np.array(samples)
+        return {"time": np.array(times), **{n: arr[:, i] for i, n in enumerate(self._series_names)},
+                "step_count": np.array(counts)}
 
     def run_steps(self, n: int, **kw) -> Run:
         """Simulate `n` heel-strike-to-heel-strike steps (see `run`)."""
@@ -338,6 +392,18 @@ class Simulator:
         if r.fell or len(r.steps) < n:
             return np.full(4, np.nan)
         return np.array(r.steps[-1]["state_plus"])
+
+
+@contextlib.contextmanager
+def _gc_off():
+    """No garbage collection during a run's loop (it makes no cycles; GC was 5 % of a step)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 # ---------------------------------------------------------------------------- checks
@@ -439,16 +505,17 @@ def _schedule_at(schedule: object) -> Callable[[int], dict[str, float]]:
 
     def at(k: int) -> dict[str, float]:
         if callable(schedule):
-            entry = schedule(k)
-        elif not schedule:
-            return {}
-        else:
-            entry = schedule[min(k, len(schedule) - 1)]
-        if not isinstance(entry, Mapping):
-            entry = {"dh": entry}
-        torques = {n: entry[n] for n in TORQUES if n in entry}
-        out = _other_inputs({n: v for n, v in entry.items() if n not in TORQUES})
-        for name, value in torques.items():
-            out[name] = _inputs([value] * len(TORQUES))[0]
-        return out
+            return _entry(schedule(k))
+        return _entry(schedule[min(k, len(schedule) - 1)]) if schedule else {}
     return at
+
+
+def _entry(entry: object) -> dict[str, float]:
+    """Checked inputs NAME -> value (a number alone is the floor step dh)."""
+    if not isinstance(entry, Mapping):
+        entry = {"dh": entry}
+    torques = {n: entry[n] for n in TORQUES if n in entry}
+    out = _other_inputs({n: v for n, v in entry.items() if n not in TORQUES})
+    for name, value in torques.items():
+        out[name] = _inputs([value] * len(TORQUES))[0]
+    return out

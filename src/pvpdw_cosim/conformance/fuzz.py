@@ -33,15 +33,15 @@ import time
 from ctypes import byref, c_char, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
 
-from pvpdw_cosim.conformance.fmi2_ctypes import (
+from pvpdw_cosim.fmi_binding import (
     CS,
     DISCARD,
     ERROR,
     FATAL,
+    FMI2_SIGNATURES,
     ME,
     OK,
     PENDING,
-    SIGNATURES,
     WARNING,
     EventInfo,
     load_library,
@@ -493,11 +493,11 @@ class Fuzzer:
             for s in inst.states:
                 self.call("fmi2FreeFMUstate", inst, byref(s))
             self.call("fmi2FreeInstance", inst)
-        covered = sorted(n for n in SIGNATURES if n in self.stats or n in ("fmi2FreeInstance", "fmi2Instantiate",
+        covered = sorted(n for n in FMI2_SIGNATURES if n in self.stats or n in ("fmi2FreeInstance", "fmi2Instantiate",
                                                                          "fmi2GetTypesPlatform", "fmi2GetVersion"))
         return {"seed": self.seed, "calls": self.calls, "seconds": round(time.perf_counter() - t0, 3),
                 "slowest_call": {"seconds": round(self.slowest[0], 4), "call": self.slowest[1]},
-                "functions_called": len(covered), "functions": len(SIGNATURES),
+                "functions_called": len(covered), "functions": len(FMI2_SIGNATURES),
                 "statuses": self.stats, "violations": self.violations[:50],
                 "n_violations": len(self.violations)}
 

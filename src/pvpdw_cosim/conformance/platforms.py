@@ -29,13 +29,13 @@ from pathlib import Path
 import fmpy
 
 from pvpdw_cosim.cache import cache_dir
-from pvpdw_cosim.conformance.fmi2_ctypes import SIGNATURES
 from pvpdw_cosim.conformance.memcheck import Check
 from pvpdw_cosim.errors import BuildError, DataError, InputError
+from pvpdw_cosim.fmi_binding import FMI2_SIGNATURES
 from pvpdw_cosim.fmu.build import FMI_VERSION
 from pvpdw_cosim.fmu.platforms import PLATFORMS, Platform, host
 
-FMI2_FUNCTIONS = frozenset(SIGNATURES)
+FMI2_FUNCTIONS = frozenset(FMI2_SIGNATURES)
 # how to run a program of each platform here (None: not here); the packages that bring it
 EMULATORS = {"aarch64-linux": (["qemu-aarch64", "-L", "/usr/aarch64-linux-gnu"], "the Debian package qemu-user"),
              "x86_64-windows": (["wine"], "the Debian packages wine and wine64")}
