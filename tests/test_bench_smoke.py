@@ -44,9 +44,14 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
     assert math.isfinite(vs["overhead"]) and vs["rounds"], vs
     # both FMU paths count the same evaluations: the same calls reach the same solver
     assert rows["fmpy-sim"]["n_rhs"] == rows["c-loop"]["n_rhs"]
+    # and so for FMI 3, whose overhead over its own C loop is measured in the same run
+    assert rows["fmpy-sim-3"]["n_rhs"] == rows["c-loop-3"]["n_rhs"]
+    vs3 = rows["fmpy-sim-3"]["extra"]["vs_c_loop"]
+    assert math.isfinite(vs3["overhead"]) and vs3["rounds"], vs3
+    assert "the same as the Simulator's" in rows["c-loop-3"]["note"]
     acc = data["accuracy"]
     assert acc["passed"] and acc["fmu_vs_scipy"] < 1e-6
-    assert len(data["targets"]) == 8   # step, scipy, overhead, sweep, continuation, curve, atlas x 2
+    assert len(data["targets"]) == 9   # step, scipy, overhead (FMI 2, 3), sweep, continuation, curve, atlas x 2
     # the printed table names every row and the accuracy verdict
     for k in expected:
         assert k in r.stdout

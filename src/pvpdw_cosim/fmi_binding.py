@@ -145,6 +145,7 @@ class Instance:
         self.version = 3 if str(md.fmiVersion).startswith("3") else 2
         self.var = {v.name: v for v in md.modelVariables}
         self.early_return = self.version == 3 and bool(md.coSimulation.mightReturnEarlyFromDoStep)
+        self.returned_early = False   # the last do_step stopped early (at an event), the run goes on
         cls = FMU3Slave if self.version == 3 else FMU2Slave
         cwd = os.getcwd()
         try:   # fmpy changes into the binary's folder and does not come back when it fails
@@ -228,7 +229,8 @@ class Instance:
 
     def do_step(self, t: float, h: float) -> tuple[bool, float]:
         """One communication step from t, of at most h: (ended, the time reached). An FMI 3
-        FMU with early return stops at its event (a heel strike); a run that ended (FMI 2:
+        FMU with early return stops at its event (a heel strike: `returned_early`, while
+        the run goes on); a run that ended (FMI 2:
         fmi2Discard, FMI 3: terminateSimulation) reached its last successful time. FMUError
         on an error status."""
         if self.version == 2:
@@ -243,6 +245,7 @@ class Instance:
         if status > WARNING:
             raise FMUError(f"{self.label}: fmi3DoStep returned status {status}")
         ended, early = self._flags[1].value, self._flags[2].value
+        self.returned_early = early and not ended
         return ended, (self._t_last.value if ended or early else t + h)
 
     def save_state(self, state=None):

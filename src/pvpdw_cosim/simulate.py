@@ -218,6 +218,9 @@ class Simulator:
     def record(self) -> dict:
         """The record of the last heel strike (the keys of STEP_FIELDS and state_plus)."""
         self._open()
+        return self._read_record()
+
+    def _read_record(self) -> dict:
         self._record_values.read()
         return make_record(self._record_values.buf[:])
 
@@ -250,29 +253,47 @@ class Simulator:
         communication step that holds two heel strikes is redone in halves.
         """
         self._open()
-        change = _entry(then) if then else {}
+        change = _entry(then) if then else None
         t_stop = math.inf if t_end is None else t_end
+        rec = self._strike_early(t_stop) if self.inst.early_return else self._strike_halving(t_stop)
+        changes = rec is not None and change and not self.fell and any(self._held[k] != v for k, v in change.items())
+        if changes and not self._apply_at_strike(rec["t_impact"], change):
+            self._end()
+        return rec
+
+    def _strike_early(self, t_stop: float) -> dict | None:
+        """The next heel strike with early return: one communication step, no state saved."""
         inst = self.inst
         while not self.fell and self.time < t_stop - 1e-12:
-            if inst.early_return:
-                h = min(t_stop - self.time, FMI3_HORIZON)
-                ended, self.time = inst.do_step(self.time, h)
+            ended, self.time = inst.do_step(self.time, min(t_stop - self.time, FMI3_HORIZON))
+            if inst.returned_early:   # at a heel strike, the run goes on
+                self._count += 1
+                return self._read_record()
+            if ended:   # a fall (after a heel strike in this step, perhaps)
                 new = self.step_count
-            else:
-                h = min(self._h_gait, t_stop - self.time)
-                self._saved = inst.save_state(self._saved)
-                ended, self.time = inst.do_step(self.time, h)
-                new = self.step_count
-                if not ended and new > self._count + 1:   # two heel strikes: redo it in halves
-                    inst.restore_state(self._saved)
-                    self.time -= h
-                    self._h_gait = h / 2
-                    continue
-            if new > self._count:
-                rec = self.record()
+                rec = self._read_record() if new > self._count else None
                 self._count = new
-                if not ended and {k: v for k, v in change.items() if self._held[k] != v}:
-                    ended = not self._apply_at_strike(h, rec["t_impact"], change)
+                self._end()
+                return rec
+        return None
+
+    def _strike_halving(self, t_stop: float) -> dict | None:
+        """The next heel strike in communication steps that follow the gait (0.8 of the last
+        step period), each from a saved FMU state; one that holds two is redone in halves."""
+        inst = self.inst
+        while not self.fell and self.time < t_stop - 1e-12:
+            h = self._h = min(self._h_gait, t_stop - self.time)
+            self._saved = inst.save_state(self._saved)
+            ended, self.time = inst.do_step(self.time, h)
+            new = self.step_count
+            if not ended and new > self._count + 1:   # two heel strikes: redo it in halves
+                inst.restore_state(self._saved)
+                self.time -= h
+                self._h_gait = h / 2
+                continue
+            if new > self._count:
+                rec = self._read_record()
+                self._count = new
                 self._h_gait = max(COMM_STEP_FRACTION * rec["T"], MIN_COMM_STEP)
                 if ended:
                     self._end()
@@ -281,13 +302,13 @@ class Simulator:
                 self._end()
         return None
 
-    def _apply_at_strike(self, h: float, t_strike: float, change: Mapping[str, float]) -> bool:
+    def _apply_at_strike(self, t_strike: float, change: Mapping[str, float]) -> bool:
         """Set the next step's inputs at the heel strike just recorded; False on a fall. FMI 2:
         redo the communication step that held it up to SCHEDULE_LAG after it first."""
         ok = True
         if not self.inst.early_return:
             self.inst.restore_state(self._saved)
-            self.time -= h
+            self.time -= self._h
             ended, self.time = self.inst.do_step(self.time, t_strike + SCHEDULE_LAG - self.time)
             ok = not ended
         self._set_changed(change)

@@ -57,7 +57,7 @@ def _counters(sim) -> np.ndarray:
     """(RHS evaluations, solver steps) of the FMU's last run, zeros when it has no counters."""
     if not all(n in sim.vr for n in COUNTERS):
         return np.zeros(2, dtype=np.int64)
-    return np.array(sim.fmu.getInteger([sim.vr[n] for n in COUNTERS]), dtype=np.int64)
+    return np.array(sim.get(COUNTERS), dtype=np.int64)
 
 
 def _result(p: Mapping[str, float], steps: list[dict], period: int | None, spread: float,

@@ -11,6 +11,7 @@ number of evaluations can be told apart, then the targets with a pass/miss mark.
                 the atlas on Dask
   baseline.py   the biped written again in numpy for scipy (checked against biped.py)
   native.py     the C loop (fmu_build/bench_loop.c): built with CMake, run on the FMU binary
+  fmi3.py       the FMI 3 step rows: the Simulator and its C loop (fmu_build/bench_loop3.c)
   report.py     the table, the targets, the machine, the JSON
 
 A new row is a function `row(ctx) -> Row` in steps.py or tasks.py and one line in ALL_ROWS
@@ -26,7 +27,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from pvpdw_cosim.bench import native, report, steps, tasks
+from pvpdw_cosim.bench import fmi3, native, report, steps, tasks
 from pvpdw_cosim.bench.core import Context, Row, Sizes
 from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.progress import Progress
@@ -37,6 +38,8 @@ __all__ = ["ALL_ROWS", "QUICK_SKIP", "Context", "Row", "Sizes", "run"]
 ALL_ROWS: dict[str, Callable[[Context], Row]] = {
     "fmpy-sim": steps.fmpy_sim,
     "c-loop": steps.c_loop,
+    "fmpy-sim-3": fmi3.fmpy_sim_3,
+    "c-loop-3": fmi3.c_loop_3,
     "scipy-numpy": steps.scipy_numpy,
     "scipy-casadi": steps.scipy_casadi,
     "scipy-casadi-buf": steps.scipy_casadi_buf,

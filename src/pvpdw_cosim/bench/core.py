@@ -107,14 +107,14 @@ def fmu_counters(sim) -> tuple[int, int, int] | None:
     FMU does not publish them."""
     if not all(n in sim.vr for n in COUNTERS):
         return None
-    return tuple(sim.fmu.getInteger([sim.vr[n] for n in COUNTERS]))   # type: ignore[return-value]
+    return tuple(sim.get(COUNTERS))   # type: ignore[return-value]
 
 
 class Counting:
     """Adds up the steps and the FMU's RHS evaluations of every run of a Simulator.
 
-    Wraps the instance's `run` (one integer read per run) and its FMU's `setFMUstate` (the
-    work a rollback undoes is added back: one read per rare rollback), so it can stay on while
+    Wraps the Simulator's `run` (one integer read per run) and its binding's `restore_state`
+    (the work a rollback undoes is added back: one read per rare rollback), so it can stay on while
     timing. `steps` counts every heel strike simulated, whoever asked for the run.
     """
 
@@ -124,7 +124,7 @@ class Counting:
 
     def __enter__(self) -> Counting:
         sim = self.sim
-        run, set_state = sim.run, sim.fmu.setFMUstate
+        run, set_state = sim.run, sim.inst.restore_state
 
         def counted_run(*a, **kw):
             result = None
@@ -144,12 +144,12 @@ class Counting:
             set_state(state)
             self.rhs += now - fmu_counters(sim)[0]
 
-        sim.run, sim.fmu.setFMUstate = counted_run, counted_set
+        sim.run, sim.inst.restore_state = counted_run, counted_set
         return self
 
     def __exit__(self, *exc) -> None:
         self.sim.__dict__.pop("run", None)
-        self.sim.fmu.__dict__.pop("setFMUstate", None)
+        self.sim.inst.__dict__.pop("restore_state", None)
 
     @property
     def n_rhs(self) -> int | None:

@@ -54,7 +54,7 @@ def driver() -> Path:
 
 
 def record_layout(sim) -> tuple[list[int], int, int]:
-    """Value references of the per-step record (as Simulator._record), index of T and alpha."""
+    """Value references of the per-step record (as Simulator.record), index of T and alpha."""
     vrs = [sim.vr[n] for n in RECORD_VARIABLES]
     keys = list(STEP_FIELDS)
     return vrs, keys.index("T"), keys.index("alpha")
@@ -64,7 +64,8 @@ def library(sim) -> Path:
     """The shared library in the Simulator's extracted FMU."""
     import fmpy
     name = sim.md.coSimulation.modelIdentifier + fmpy.sharedLibraryExtension
-    return Path(sim._unzip) / "binaries" / fmpy.platform / name
+    folder = fmpy.platform_tuple if sim.fmi_version == 3 else fmpy.platform
+    return Path(sim.unzip_dir) / "binaries" / folder / name
 
 
 def _join(values) -> str:

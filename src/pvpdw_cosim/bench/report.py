@@ -10,6 +10,7 @@ import subprocess
 from pathlib import Path
 
 from pvpdw_cosim.bench.core import Row
+from pvpdw_cosim.bench.fmi3 import overhead_target
 
 
 def time_text(row: Row) -> str:
@@ -90,6 +91,7 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
                 "n/a" if x is None else f"{x:.0f}x" + ("" if eq else " (accuracy check failed)"),
                 None if x is None else bool(x >= 150 and eq)))
     out.append(("Python overhead on top of the C loop <= 20 %", *_overhead(rows)))
+    out.append(overhead_target(rows))
     out.append(("R = 0.3 l_T sweep < 2 s (one sweep, the harness's default tol)", *_sweep(rows)))
     c = rows.get("continuation")
     cg = rows.get("continuation-cg")

@@ -8,7 +8,7 @@ from pathlib import Path
 from pvpdw_cosim.cli.args import output_file, positive_int
 
 # the rows of pvpdw_cosim.bench.ALL_ROWS, in order (tests/test_layout.py checks they agree)
-ROWS = ("fmpy-sim", "c-loop", "scipy-numpy", "scipy-casadi", "scipy-casadi-buf",
+ROWS = ("fmpy-sim", "c-loop", "fmpy-sim-3", "c-loop-3", "scipy-numpy", "scipy-casadi", "scipy-casadi-buf",
         "cvodes", "cvodes-adams", "sweep-1p", "sweep-2p", "sweep-1p-1e-08", "fixed-point",
         "continuation", "continuation-cg", "pd-curve", "atlas")
 

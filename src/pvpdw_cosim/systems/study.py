@@ -259,13 +259,13 @@ def impulse_rejection(overrides: Mapping[str, object] | None = None, duration: f
         k = 0
         count = 0
         while count < n_steps:
-            sim._set({"u2_ext": pulse(U)(t)[("biped", "u2_ext")]})
-            if not sim._advance(h):
+            sim.set_inputs({"u2_ext": pulse(U)(t)[("biped", "u2_ext")]})
+            if not sim.advance(h):
                 _told(tally, count)
                 return False
             k += 1
             t = k * h
-            count = sim._step_count()
+            count = sim.step_count
         _told(tally, count)
         return True
 
