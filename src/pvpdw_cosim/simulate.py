@@ -212,6 +212,7 @@ class Simulator:
     @property
     def step_count(self) -> int:
         """Heel strikes since `start`."""
+        self._open()
         self._count_values.read()
         return self._count_values.buf[0]
 
@@ -253,7 +254,7 @@ class Simulator:
         communication step that holds two heel strikes is redone in halves.
         """
         self._open()
-        change = _entry(then) if then else None
+        change = _entry(then) if then is not None else None
         t_stop = math.inf if t_end is None else t_end
         rec = self._strike_early(t_stop) if self.inst.early_return else self._strike_halving(t_stop)
         changes = rec is not None and change and not self.fell and any(self._held[k] != v for k, v in change.items())
