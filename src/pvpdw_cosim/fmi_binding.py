@@ -212,15 +212,22 @@ class Instance:
     # ------------------------------------------------------------------ life cycle
     def initialize(self, start_time: float = 0.0) -> None:
         """Set up the experiment and pass through initialization mode (into step mode);
-        FMUError when the FMU refuses."""
+        FMUError when the FMU refuses. A master that exchanges values in initialization
+        mode calls the two halves itself."""
+        self.enter_initialization(start_time)
+        self.exit_initialization()
+
+    def enter_initialization(self, start_time: float = 0.0) -> None:
+        self._call(lambda: self.fmu.enterInitializationMode(startTime=start_time) if self.version == 3 else
+                   (self.fmu.setupExperiment(startTime=start_time), self.fmu.enterInitializationMode()))
+
+    def exit_initialization(self) -> None:
+        self._call(self.fmu.exitInitializationMode)
+
+    def _call(self, call: Callable[[], object]) -> None:
         from fmpy.fmi1 import FMICallException
         try:
-            if self.version == 3:
-                self.fmu.enterInitializationMode(startTime=start_time)
-            else:
-                self.fmu.setupExperiment(startTime=start_time)
-                self.fmu.enterInitializationMode()
-            self.fmu.exitInitializationMode()
+            call()
         except FMICallException:
             raise FMUError(f"{self.label}: the FMU refused the initial values") from None
 

@@ -12,7 +12,6 @@ the same run, with the per-round ratios as its spread.
 from __future__ import annotations
 
 import hashlib
-import json
 import shutil
 import subprocess
 import sys
@@ -23,7 +22,7 @@ from pathlib import Path
 from pvpdw_cosim.bench import native
 from pvpdw_cosim.bench.core import TOL, Context, Row, cpu_time, median, not_available
 from pvpdw_cosim.cache import cache_dir, stamp, stamped
-from pvpdw_cosim.errors import BuildError, FMUError
+from pvpdw_cosim.errors import BuildError
 from pvpdw_cosim.params import STATES, default_state
 from pvpdw_cosim.records import replacing
 from pvpdw_cosim.simulate import FMI3_HORIZON, STEP_FIELDS, Simulator
@@ -65,15 +64,9 @@ def run_loop3(exe: Path, sim: Simulator, steps: int, repeats: int, warmup: int, 
             repr(float(tol)), repr(FMI3_HORIZON), str(sim.vr["tol"]), j(str(sim.vr[n]) for n in ("u1_ext", "u2_ext")),
             j(str(sim.vr[s]) for s in STATES), j(repr(x) for x in default_state()), str(sim.vr["step_count"]),
             str(sim.vr.get("rhs_evaluations", -1)), j(map(str, vrs))]
-    r = subprocess.run(argv, capture_output=True, text=True)
-    if r.returncode == 3:
-        raise FMUError(f"the FMU refused a call of the FMI 3 C loop: {r.stderr.strip()[-300:]}")
-    if r.returncode != 0:
-        raise RuntimeError(f"the FMI 3 C loop failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
-    out = json.loads(r.stdout)
+    out = native.run_json(argv, "the FMI 3 C loop")
     if out["fell"] or out["steps"] != steps:
         raise RuntimeError(f"the FMI 3 C loop's Table I run fell after {out['steps']} steps")
-    out["argv"] = argv
     return out
 
 

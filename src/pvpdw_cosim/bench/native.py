@@ -86,13 +86,19 @@ def run_loop(exe: Path, sim, steps: int, repeats: int, warmup: int, tol: float) 
             "vr_x": _join(sim.vr[s] for s in STATES), "x": _join(default_state()),
             "vr_count": sim.vr["step_count"], "vr_rhs": sim.vr.get("rhs_evaluations", -1),
             "vr_rec": _join(vrs), "i_T": i_T}
-    argv = [str(exe), *(f"{k}={v}" for k, v in args.items())]
+    out = run_json([str(exe), *(f"{k}={v}" for k, v in args.items())], "the C loop")
+    out["first_alpha_T"] = (out["first"][i_alpha], out["first"][i_T])
+    return out
+
+
+def run_json(argv: list[str], what: str) -> dict:
+    """Run a C loop (exit 3: the FMU refused a call) and return the JSON it printed, with
+    its command line in "argv"."""
     r = subprocess.run(argv, capture_output=True, text=True)
     if r.returncode == 3:
-        raise FMUError(f"the FMU refused a call of the C loop: {r.stderr.strip()[-300:]}")
+        raise FMUError(f"the FMU refused a call of {what}: {r.stderr.strip()[-300:]}")
     if r.returncode != 0:
-        raise RuntimeError(f"the C loop failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
+        raise RuntimeError(f"{what} failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
     out = json.loads(r.stdout)
-    out["first_alpha_T"] = (out["first"][i_alpha], out["first"][i_T])
     out["argv"] = argv
     return out
