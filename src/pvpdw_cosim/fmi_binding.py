@@ -16,6 +16,7 @@ import ctypes
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from ctypes import POINTER, byref, c_char, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+from functools import partial
 from pathlib import Path
 
 from pvpdw_cosim.errors import DataError, FMUError
@@ -112,18 +113,10 @@ class Values:
         self.vr = (c_uint * n)(*[inst.vr(x) for x in names])
         ctype = c_double if self.kind == REAL else ctypes.c_bool if (self.kind, inst.version) == (BOOLEAN, 3) else c_int
         self.buf = buf if buf is not None else (ctype * n)()
-        self._get, self._set = inst.raw_get[self.kind], inst.raw_set[self.kind]
-        self._c, self._fmi3 = inst.c, inst.version == 3
-
-    def read(self) -> int:
-        if self._fmi3:
-            return self._get(self._c, self.vr, self.n, self.buf, self.n)
-        return self._get(self._c, self.vr, self.n, self.buf)
-
-    def write(self) -> int:
-        if self._fmi3:
-            return self._set(self._c, self.vr, self.n, self.buf, self.n)
-        return self._set(self._c, self.vr, self.n, self.buf)
+        # read() fills buf, write() sets from it; each the FMI status (FMI 3 also takes nValues)
+        tail = (n,) if inst.version == 3 else ()
+        self.read = partial(inst.raw_get[self.kind], inst.c, self.vr, n, self.buf, *tail)
+        self.write = partial(inst.raw_set[self.kind], inst.c, self.vr, n, self.buf, *tail)
 
     def values(self) -> list:
         """The values read now (raises FMUError when the FMU refuses)."""
@@ -168,6 +161,7 @@ class Instance:
             self._release()
             raise FMUError(f"{self.label}: fmi{self.version}Instantiate failed") from None
         self.fmu, self.c, dll = fmu, fmu.component, fmu.dll
+        self._single: dict[str, Values] = {}
         p = "fmi3" if self.version == 3 else "fmi2"
         names = ({REAL: "Float64", INTEGER: "Int32", BOOLEAN: "Boolean"} if self.version == 3 else
                  {REAL: "Real", INTEGER: "Integer", BOOLEAN: "Boolean"})
@@ -176,8 +170,9 @@ class Instance:
         self._do_step = dll.fmi3DoStep if self.version == 3 else dll.fmi2DoStep
         self._get_state = getattr(dll, f"{p}Get{'FMUState' if self.version == 3 else 'FMUstate'}")
         if self.version == 3:
-            self._flags = [ctypes.c_bool() for _ in range(3)]
-            self._refs = [byref(f) for f in self._flags]
+            flags = [ctypes.c_bool() for _ in range(3)]   # eventHandlingNeeded, terminate, earlyReturn
+            self._terminate, self._early = flags[1], flags[2]
+            self._refs = tuple(byref(f) for f in flags)
             self._t_last = c_double()
             self._t_ref = byref(self._t_last)
 
@@ -196,18 +191,24 @@ class Instance:
         """The variables `names` (one kind) as one array call."""
         return Values(self, names)
 
+    def _one(self, name: str) -> Values:
+        v = self._single.get(name)
+        if v is None:
+            v = self._single[name] = Values(self, [name])
+        return v
+
     def set(self, values: Mapping[str, float | int | bool]) -> int:
         """Set variables by name (each converted to its kind); the worst FMI status."""
         worst = OK
         for name, value in values.items():
-            v = Values(self, [name])
+            v = self._one(name)
             v.buf[0] = float(value) if v.kind == REAL else int(value)
             worst = max(worst, v.write())
         return worst
 
     def get(self, names: Iterable[str]) -> list:
         """The values of `names` (any kinds), in order."""
-        return [Values(self, [n]).values()[0] for n in names]
+        return [self._one(n).values()[0] for n in names]
 
     # ------------------------------------------------------------------ life cycle
     def initialize(self, start_time: float = 0.0) -> None:
@@ -247,11 +248,10 @@ class Instance:
             if status > WARNING:
                 raise FMUError(f"{self.label}: fmi2DoStep returned status {status}")
             return False, t + h
-        r = self._refs
-        status = self._do_step(self.c, t, h, 1, r[0], r[1], r[2], self._t_ref)
+        status = self._do_step(self.c, t, h, 1, *self._refs, self._t_ref)
         if status > WARNING:
             raise FMUError(f"{self.label}: fmi3DoStep returned status {status}")
-        ended, early = self._flags[1].value, self._flags[2].value
+        ended, early = self._terminate.value, self._early.value
         self.returned_early = early and not ended
         return ended, (self._t_last.value if ended or early else t + h)
 

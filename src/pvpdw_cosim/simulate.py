@@ -352,8 +352,11 @@ class Simulator:
             if series_dt:
                 run.series = self._series_run(run, n_max, t_end, series_dt, stop)
             else:
-                while len(run.steps) < n_max:
-                    rec = self.step_to_strike(t_end, then=plan(len(run.steps) + 1) if schedule is not None else None)
+                strike = self._strike_early if self.inst.early_return else self._strike_halving
+                t_stop = math.inf if t_end is None else t_end
+                while len(run.steps) < n_max:   # step_to_strike, without its checks when no schedule
+                    rec = strike(t_stop) if schedule is None else \
+                        self.step_to_strike(t_end, then=plan(len(run.steps) + 1))
                     if rec is None:
                         break
                     run.steps.append(rec)
