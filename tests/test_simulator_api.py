@@ -3,9 +3,11 @@ the same heel strikes through either FMU, the per-step loop equal to run(schedul
 bit, a fall told clearly, a closed Simulator refused."""
 from __future__ import annotations
 
+import zipfile
+
 import pytest
 
-from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.errors import DataError, InputError
 from pvpdw_cosim.fmu.build import ensure_fmu
 from pvpdw_cosim.params import STATES
 from pvpdw_cosim.simulate import Simulator
@@ -82,3 +84,13 @@ def test_bad_inputs_and_a_closed_simulator_raise_input_errors(fmu_path):
                  sim.record, lambda: sim.step_count):
         with pytest.raises(InputError, match="this Simulator is closed"):
             call()
+
+
+def test_an_fmu_without_a_binary_for_this_platform_is_a_data_error(fmu_path, tmp_path):
+    bare = tmp_path / "bare.fmu"
+    with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(bare, "w") as dst:
+        for item in src.infolist():
+            if not item.filename.startswith("binaries/"):
+                dst.writestr(item, src.read(item))
+    with pytest.raises(DataError, match=r"bare\.fmu has no loadable binary for this platform"):
+        Simulator(bare)

@@ -111,10 +111,13 @@ class Simulator:
         try:
             self.inst = Instance(self.md, self.unzip_dir, "pvpdw", lambda *m: messages.append(m), logging,
                                  label=str(self.path))
-        except PvpdwError as e:
+        except FMUError as e:   # fmpy says only that it failed; the FMU said why
             shutil.rmtree(self.unzip_dir, ignore_errors=True)
             why = "; ".join(m for s, _, m in messages if s != 0) or "no message from the FMU"
-            raise type(e)(f"{e}: {why}") from None
+            raise FMUError(f"{e}: {why}") from None
+        except PvpdwError:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            raise
         self.fmi_version = self.inst.version
         self._fresh = True
         self._record_values = self.inst.values(RECORD_VARIABLES)
