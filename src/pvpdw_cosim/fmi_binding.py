@@ -99,6 +99,14 @@ def load_library(path: str | Path) -> tuple[ctypes.CDLL, dict[str, ctypes._CFunc
     return lib, functions
 
 
+def _unchecked(dll, name: str):
+    """`name` of `dll` as a function returning an int status that takes ctypes objects as
+    they are (no argtypes; a fresh function object, fmpy's checked one stays as it is)."""
+    f = dll[name]
+    f.restype, f.argtypes = c_int, None
+    return f
+
+
 class Values:
     """Variables of one kind of an Instance as one array call: `read()` fills `buf`,
     `write()` sets from it; both return the FMI status. `buf` may be shared with another
@@ -114,9 +122,10 @@ class Values:
         ctype = c_double if self.kind == REAL else ctypes.c_bool if (self.kind, inst.version) == (BOOLEAN, 3) else c_int
         self.buf = buf if buf is not None else (ctype * n)()
         # read() fills buf, write() sets from it; each the FMI status (FMI 3 also takes nValues)
-        tail = (n,) if inst.version == 3 else ()
-        self.read = partial(inst.raw_get[self.kind], inst.c, self.vr, n, self.buf, *tail)
-        self.write = partial(inst.raw_set[self.kind], inst.c, self.vr, n, self.buf, *tail)
+        size = c_size_t(n)
+        tail = (size,) if inst.version == 3 else ()
+        self.read = partial(inst.unchecked[f"get {self.kind}"], inst.handle, self.vr, size, self.buf, *tail)
+        self.write = partial(inst.unchecked[f"set {self.kind}"], inst.handle, self.vr, size, self.buf, *tail)
 
     def values(self) -> list:
         """The values read now (raises FMUError when the FMU refuses)."""
@@ -165,10 +174,15 @@ class Instance:
         p = "fmi3" if self.version == 3 else "fmi2"
         names = ({REAL: "Float64", INTEGER: "Int32", BOOLEAN: "Boolean"} if self.version == 3 else
                  {REAL: "Real", INTEGER: "Integer", BOOLEAN: "Boolean"})
-        self.raw_get = {k: getattr(dll, f"{p}Get{n}") for k, n in names.items()}
-        self.raw_set = {k: getattr(dll, f"{p}Set{n}") for k, n in names.items()}
-        self._do_step = dll.fmi3DoStep if self.version == 3 else dll.fmi2DoStep
-        self._get_state = getattr(dll, f"{p}Get{'FMUState' if self.version == 3 else 'FMUstate'}")
+        # The calls a loop repeats, without argtypes: their arguments are made as ctypes objects
+        # once, so ctypes does not check and convert each (that was a third of the Python work
+        # per heel strike, measured with callgrind).
+        self.handle = c_void_p(self.c)
+        self.unchecked = {f"{op} {k}": _unchecked(dll, f"{p}{op.title()}{n}") for k, n in names.items()
+                          for op in ("get", "set")}
+        self._do_step = _unchecked(dll, f"{p}DoStep")
+        self._get_state = _unchecked(dll, f"{p}Get{'FMUState' if self.version == 3 else 'FMUstate'}")
+        self._t, self._h, self._true = c_double(), c_double(), (ctypes.c_bool if self.version == 3 else c_int)(1)
         if self.version == 3:
             flags = [ctypes.c_bool() for _ in range(3)]   # eventHandlingNeeded, terminate, earlyReturn
             self._terminate, self._early = flags[1], flags[2]
@@ -242,13 +256,15 @@ class Instance:
         fmi2Discard, FMI 3: terminateSimulation) reached its last successful time. FMUError
         on an error status."""
         if self.version == 2:
-            status = self._do_step(self.c, t, h, 1)
+            self._t.value, self._h.value = t, h
+            status = self._do_step(self.handle, self._t, self._h, self._true)
             if status == DISCARD:
                 return True, self.fmu.getRealStatus(2)   # fmi2LastSuccessfulTime
             if status > WARNING:
                 raise FMUError(f"{self.label}: fmi2DoStep returned status {status}")
             return False, t + h
-        status = self._do_step(self.c, t, h, 1, *self._refs, self._t_ref)
+        self._t.value, self._h.value = t, h
+        status = self._do_step(self.handle, self._t, self._h, self._true, *self._refs, self._t_ref)
         if status > WARNING:
             raise FMUError(f"{self.label}: fmi3DoStep returned status {status}")
         ended, early = self._terminate.value, self._early.value
@@ -259,7 +275,7 @@ class Instance:
         """The FMU state now, into the buffer of `state` when there is one (the FMU reuses it)."""
         if state is None:
             return self.fmu.getFMUState() if self.version == 3 else self.fmu.getFMUstate()
-        self._get_state(self.c, byref(state))
+        self._get_state(self.handle, byref(state))
         return state
 
     def restore_state(self, state) -> None:
