@@ -45,6 +45,11 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
     assert math.isfinite(vs["overhead"]) and vs["rounds"], vs
     # both FMU paths count the same evaluations: the same calls reach the same solver
     assert rows["fmpy-sim"]["n_rhs"] == rows["c-loop"]["n_rhs"]
+    # and so for FMI 3, whose overhead over its own C loop is measured in the same run
+    assert rows["fmpy-sim-3"]["n_rhs"] == rows["c-loop-3"]["n_rhs"]
+    vs3 = rows["fmpy-sim-3"]["extra"]["vs_c_loop"]
+    assert math.isfinite(vs3["overhead"]) and vs3["rounds"], vs3
+    assert "the same as the Simulator's" in rows["c-loop-3"]["note"]
     assert rows["fmpy-sim-eq"]["n_rhs"] == rows["c-loop-eq"]["n_rhs"]
     # the floor: 12 steps of 12 calls (and f at the start); it costs at least its calls, and
     # 12 steps of the 8th-order formula over one stance agree with 16 x as many
@@ -58,8 +63,8 @@ def test_bench_quick_runs_every_row(tmp_path, fmu_path):
         assert float(t["value"].split("x the floor")[0].split()[-1]) > 0, t
     acc = data["accuracy"]
     assert acc["passed"] and acc["fmu_vs_scipy"] < 1e-6
-    # step, scipy, overhead, floor x 2, sweep, continuation, curve, atlas x 3
-    assert len(data["targets"]) == 11
+    # step, scipy, overhead (FMI 2, 3), floor x 2, sweep, continuation, curve, atlas x 3
+    assert len(data["targets"]) == 12
     share = rows["atlas"]["extra"]["bench_atlas"]["c_loop_share"]   # the atlas's C-loop share
     assert 0 < share["of_total"] < share["of_map"] and share["c_s_per_rhs"] > 0, share
     # the printed table names every row and the accuracy verdict

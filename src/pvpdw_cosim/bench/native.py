@@ -82,7 +82,7 @@ def run_rk8(exe: Path, stances: int, repeats: int, steps: int, T: float) -> dict
 
 
 def record_layout(sim) -> tuple[list[int], int, int]:
-    """Value references of the per-step record (as Simulator._record), index of T and alpha."""
+    """Value references of the per-step record (as Simulator.record), index of T and alpha."""
     vrs = [sim.vr[n] for n in RECORD_VARIABLES]
     keys = list(STEP_FIELDS)
     return vrs, keys.index("T"), keys.index("alpha")
@@ -92,7 +92,8 @@ def library(sim) -> Path:
     """The shared library in the Simulator's extracted FMU."""
     import fmpy
     name = sim.md.coSimulation.modelIdentifier + fmpy.sharedLibraryExtension
-    return Path(sim._unzip) / "binaries" / fmpy.platform / name
+    folder = fmpy.platform_tuple if sim.fmi_version == 3 else fmpy.platform
+    return Path(sim.unzip_dir) / "binaries" / folder / name
 
 
 def _join(values) -> str:
@@ -113,13 +114,19 @@ def run_loop(exe: Path, sim, steps: int, repeats: int, warmup: int, tol: float) 
             "vr_x": _join(sim.vr[s] for s in STATES), "x": _join(default_state()),
             "vr_count": sim.vr["step_count"], "vr_rhs": sim.vr.get("rhs_evaluations", -1),
             "vr_rec": _join(vrs), "i_T": i_T}
-    argv = [str(exe), *(f"{k}={v}" for k, v in args.items())]
+    out = run_json([str(exe), *(f"{k}={v}" for k, v in args.items())], "the C loop")
+    out["first_alpha_T"] = (out["first"][i_alpha], out["first"][i_T])
+    return out
+
+
+def run_json(argv: list[str], what: str) -> dict:
+    """Run a C loop (exit 3: the FMU refused a call) and return the JSON it printed, with
+    its command line in "argv"."""
     r = subprocess.run(argv, capture_output=True, text=True)
     if r.returncode == 3:
-        raise FMUError(f"the FMU refused a call of the C loop: {r.stderr.strip()[-300:]}")
+        raise FMUError(f"the FMU refused a call of {what}: {r.stderr.strip()[-300:]}")
     if r.returncode != 0:
-        raise RuntimeError(f"the C loop failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
+        raise RuntimeError(f"{what} failed (exit {r.returncode}): {r.stderr.strip()[-300:]}")
     out = json.loads(r.stdout)
-    out["first_alpha_T"] = (out["first"][i_alpha], out["first"][i_T])
     out["argv"] = argv
     return out

@@ -10,6 +10,7 @@ import subprocess
 from pathlib import Path
 
 from pvpdw_cosim.bench.core import Row
+from pvpdw_cosim.bench.fmi3 import overhead_target
 
 
 def time_text(row: Row) -> str:
@@ -104,6 +105,7 @@ def targets(rows: dict[str, Row], acc: dict) -> list[tuple[str, str, bool | None
                 "n/a" if x is None else f"{x:.0f}x" + ("" if eq else " (accuracy check failed)"),
                 None if x is None else bool(x >= 150 and eq)))
     out.append(("Python overhead on top of the C loop <= 20 %", *_overhead(rows)))
+    out.append(overhead_target(rows))
     out.append(("C loop at equal accuracy <= 1.3x the floor (fixed-step RK8)",
                 *_vs_floor(rows, "c-loop-eq", 1.3)))
     out.append(("Python-API step at equal accuracy <= 1.5x the floor",
