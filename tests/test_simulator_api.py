@@ -94,3 +94,21 @@ def test_an_fmu_without_a_binary_for_this_platform_is_a_data_error(fmu_path, tmp
                 dst.writestr(item, src.read(item))
     with pytest.raises(DataError, match=r"bare\.fmu has no loadable binary for this platform"):
         Simulator(bare)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_callable_schedule_is_asked_after_the_strike_it_follows(sims, version):
+    """A feedback schedule reads the strike that ends step k - 1 when asked for step k: the
+    post-impact state it sees is that strike's record's (a one-step lag would see the one
+    before)."""
+    from pvpdw_cosim.simulate import PLUS
+    sim, seen = sims[version], {}
+
+    def law(k: int) -> dict:
+        if k > 0:
+            seen[k] = tuple(sim.get(PLUS))
+        return {"dphi": 0.0}
+    r = sim.run(n_steps=4, schedule=law)
+    assert sorted(seen) == [1, 2, 3, 4]
+    for k in (1, 2, 3, 4):
+        assert seen[k] == tuple(r.steps[k - 1]["state_plus"])

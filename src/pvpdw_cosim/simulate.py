@@ -11,6 +11,7 @@ MAX_TIME simulated seconds) is refused before it starts.
 from __future__ import annotations
 
 import contextlib
+import functools
 import gc
 import math
 import shutil
@@ -251,15 +252,19 @@ class Simulator:
         first (a fall: `fell` and `reason`) or `t_end` came first. A fall in the step of the
         strike returns the record and ends the run (the next call returns None).
 
-        `then` are the inputs of the next step (as `set_inputs`), set at the strike: with
+        `then` are the inputs of the next step (as `set_inputs`), or a function of no
+        arguments giving them, called once the strike is recorded (so it can read the strike's
+        outputs: a feedback law on the post-impact state), set at the strike: with
         FMI 3 early return exactly there; with FMI 2, SCHEDULE_LAG after it, by redoing the
         communication step that held it from the FMU state saved before it. With FMI 2 a
         communication step that holds two heel strikes is redone in halves.
         """
         self._open()
-        change = _entry(then) if then is not None else None
+        change = _entry(then) if then is not None and not callable(then) else None
         t_stop = math.inf if t_end is None else t_end
         rec = self._strike_early(t_stop) if self.inst.early_return else self._strike_halving(t_stop)
+        if rec is not None and callable(then) and not self.fell:
+            change = _entry(then())
         changes = rec is not None and change and not self.fell and any(self._held[k] != v for k, v in change.items())
         if changes and not self._apply_at_strike(rec["t_impact"], change):
             self._end()
@@ -333,7 +338,9 @@ class Simulator:
         the floor step the k-th heel strike of the run lands on. Inputs it does not name keep
         their values; a sequence shorter than the run leaves the last values on. An input is
         set only when its value changes, so a schedule of zeros gives the run without one.
-        It is the loop `step_to_strike(then=schedule[k + 1])` after `set_inputs(schedule[0])`.
+        It is the loop `step_to_strike(then=lambda: schedule[k + 1])` after
+        `set_inputs(schedule[0])`: a callable schedule(k + 1) is asked once heel strike k is
+        recorded, so it may read that strike's outputs (a feedback law).
 
         Without `series_dt` the run goes from heel strike to heel strike (`step_to_strike`).
         Results do not depend on the communication step: the FMU's solver reads
@@ -359,7 +366,7 @@ class Simulator:
                 t_stop = math.inf if t_end is None else t_end
                 while len(run.steps) < n_max:   # step_to_strike, without its checks when no schedule
                     rec = strike(t_stop) if schedule is None else \
-                        self.step_to_strike(t_end, then=plan(len(run.steps) + 1))
+                        self.step_to_strike(t_end, then=functools.partial(plan, len(run.steps) + 1))
                     if rec is None:
                         break
                     run.steps.append(rec)
