@@ -107,6 +107,12 @@ def _unchecked(dll, name: str):
     return f
 
 
+def offers_early_return(md) -> bool:
+    """Whether the FMU (fmpy's model description) may return early from a co-simulation
+    step: FMI 3.0 with mightReturnEarlyFromDoStep."""
+    return str(md.fmiVersion).startswith("3") and bool(md.coSimulation.mightReturnEarlyFromDoStep)
+
+
 class Values:
     """Variables of one kind of an Instance as one array call: `read()` fills `buf`,
     `write()` sets from it; both return the FMI status. `buf` may be shared with another
@@ -137,16 +143,16 @@ class Values:
 class Instance:
     """One co-simulation instance of an extracted FMU (`md`: fmpy's model description,
     `unzip`: the folder); its log messages go to `sink`. FMI 3 instances allow early return
-    when the FMU offers it (`early_return`)."""
+    when the FMU offers it and `early_return` does not say no (the `early_return` attribute)."""
 
     def __init__(self, md, unzip: str | Path, name: str, sink: Sink, logging: bool = False,
-                 label: str | None = None) -> None:
+                 label: str | None = None, early_return: bool = True) -> None:
         from fmpy.fmi2 import FMU2Slave
         from fmpy.fmi3 import FMU3Slave
         self.md, self.label, self.fmu, self._key = md, label or name, None, None
         self.version = 3 if str(md.fmiVersion).startswith("3") else 2
         self.var = {v.name: v for v in md.modelVariables}
-        self.early_return = self.version == 3 and bool(md.coSimulation.mightReturnEarlyFromDoStep)
+        self.early_return = early_return and offers_early_return(md)
         self.returned_early = False   # the last do_step stopped early (at an event), the run goes on
         cls = FMU3Slave if self.version == 3 else FMU2Slave
         cwd = os.getcwd()

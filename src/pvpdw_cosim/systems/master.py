@@ -12,8 +12,8 @@ Orderings of a communication step from t to t + H:
 
 Early return (FMI 3.0, when the biped's FMU offers it; Master's early_return): the biped
 steps first and returns at each heel strike; the other components get its outputs, step to
-the strike time, and their outputs go to the biped there (Master.run). The FMI calls of each
-FMU, FMI 2.0 or 3.0, are systems/fmi_calls.py's.
+the strike time, and their outputs go to the biped there (Master.run). Each FMU, FMI 2.0 or
+3.0, is an instance of the package's one FMI binding (fmi_binding.Instance).
 
 The plant is the component whose FMU is the biped; one record is written per heel strike,
 with the keys of `pvpdw gait --json`'s steps (simulate.STEP_FIELDS and state_plus), and the
@@ -28,19 +28,15 @@ simulated seconds and MAX_SAMPLES communication steps (simulate's limits for one
 from __future__ import annotations
 
 import math
-import os
 import shutil
 from collections.abc import Callable, Mapping, Sequence
-from ctypes import c_double, c_int, c_uint
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fmpy.fmi2 import fmi2Discard, fmi2Warning
-
 from pvpdw_cosim.errors import DataError, FMUError, InputError
+from pvpdw_cosim.fmi_binding import BOOLEAN, INTEGER, REAL, WARNING, Instance, Values, offers_early_return
 from pvpdw_cosim.params import STATES
 from pvpdw_cosim.simulate import MAX_SAMPLES, MAX_STEPS, MAX_TIME, RECORD_VARIABLES, json_record, make_record, read_fmu
-from pvpdw_cosim.systems.fmi_calls import KIND_OF_TYPE, Step, calls_for, offers_early_return
 from pvpdw_cosim.systems.ssp import System, extract_fmu, step_size, structure_problems
 
 ORDERINGS = ("jacobi", "gauss-seidel")
@@ -180,93 +176,78 @@ def two_strikes(h: float, t: float, count: int, new: int) -> InputError:
 
 
 class _Unit:
-    """One component's FMU instance, with value references by name; its FMI calls are a
-    fmi_calls class of its FMI version (early return allowed if asked and offered)."""
+    """One component: its FMU extracted and instantiated (fmi_binding.Instance), its
+    variables by name (early return allowed if asked and offered)."""
 
     def __init__(self, name: str, fmu_path, messages: list, early_return: bool = False) -> None:
-        self.name, self.calls, self.dir = name, None, None
+        self.name, self.inst, self.dir = name, None, None
         fmu_path = Path(fmu_path)
         self.md = read_fmu(fmu_path)
         if self.md.coSimulation is None:
             raise DataError(f"component {name}: {fmu_path.name} is not a co-simulation FMU")
         self.var = {v.name: v for v in self.md.modelVariables}
-        self.kind = {v.name: KIND_OF_TYPE.get(v.type, v.type) for v in self.md.modelVariables}
-        self.early_return = early_return and offers_early_return(self.md)
-        calls = calls_for(self.md)
         self.dir = extract_fmu(fmu_path)
         try:
-            cwd = os.getcwd()
-            try:   # fmpy changes into the binary's folder and does not come back when it fails
-                self.calls = calls(self.md, str(self.dir), name)
-            except Exception as e:
-                why = str(e).splitlines()[0].replace(f"{self.dir}/", "")
-                raise DataError(f"component {name}: {fmu_path.name} has no loadable binary for this "
-                                f"platform ({why[:300]})") from None
-            finally:
-                os.chdir(cwd)
-            try:
-                self.calls.instantiate(lambda s, c, m: messages.append((name, s, m)), self.early_return)
-            except Exception:
-                why = "; ".join(m for n, s, m in messages if n == name) or "no message from the FMU"
-                raise FMUError(f"component {name}: fmi{calls.version}Instantiate of {fmu_path.name} "
-                               f"failed: {why}") from None
+            self.inst = Instance(self.md, self.dir, name, lambda s, c, m: messages.append((name, s, m)),
+                                 label=f"component {name}: {fmu_path.name}", early_return=early_return)
+        except FMUError:   # instantiation refused: the FMU said why
+            self.close()
+            why = "; ".join(m for n, s, m in messages if n == name) or "no message from the FMU"
+            raise FMUError(f"component {name}: fmi{self.md.fmiVersion[0]}Instantiate of {fmu_path.name} "
+                           f"failed: {why}") from None
         except BaseException:
             self.close()
             raise
-        self.c, self.get, self.set = self.calls.c, self.calls.get, self.calls.set
-        self.ctype = self.calls.CTYPES
-        self.do_step = self.calls.do_step
 
-    def vr(self, name: str) -> int:
-        try:
-            return self.var[name].valueReference
-        except KeyError:
-            raise InputError(f"{self.name} ({self.md.modelName}) has no variable {name!r}") from None
+    def require(self, names: Sequence[str]) -> None:
+        """InputError naming the first of `names` the FMU does not have."""
+        for name in names:
+            if name not in self.var:
+                raise InputError(f"{self.name} ({self.md.modelName}) has no variable {name!r}")
+
+    def values(self, names: Sequence[str], buf=None) -> Values:
+        """The variables `names` (one kind) as one array call, through `buf` if given."""
+        self.require(names)
+        return Values(self.inst, names, buf)
 
     def set_value(self, name: str, value: float | int | bool) -> bool:
         """Set a variable by name; False if the FMU refused (its message is logged)."""
-        v = self.var.get(name)
-        if v is None:
-            raise InputError(f"{self.name} ({self.md.modelName}) has no variable {name!r}")
-        kind = self.kind[name]
-        ok = {"Real": lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x),
-              "Integer": lambda x: isinstance(x, int) and not isinstance(x, bool) and abs(x) < 2**31,
-              "Boolean": lambda x: isinstance(x, bool)}.get(kind)
+        self.require([name])
+        kind = self.inst.kind(name)
+        ok = {REAL: lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x),
+              INTEGER: lambda x: isinstance(x, int) and not isinstance(x, bool) and abs(x) < 2**31,
+              BOOLEAN: lambda x: isinstance(x, bool)}.get(kind)
         if ok is None or not ok(value):
-            raise InputError(f"{self.name}.{name} = {value!r}: not a value of its type ({v.type})")
-        buf = (self.ctype[kind] * 1)(value)
-        return self.set[kind](self.c, (c_uint * 1)(v.valueReference), 1, buf) <= fmi2Warning
+            raise InputError(f"{self.name}.{name} = {value!r}: not a value of its type ({self.var[name].type})")
+        return self.inst.set({name: value}) <= WARNING
 
     def close(self) -> None:
-        if self.calls is not None:
-            self.calls.free()
-            self.calls = None
+        if self.inst is not None:
+            self.inst.free()
+            self.inst = None
         if self.dir is not None:
             shutil.rmtree(self.dir, ignore_errors=True)
             self.dir = None
 
 
 class _Link:
-    """The connections from one component to another of one FMI type, as array calls."""
+    """The connections from one component to another of one FMI type: one array get into a
+    buffer, one array set from it (from a copy between an FMI 2.0 Boolean, an int, and an
+    FMI 3.0 one, a bool)."""
 
-    def __init__(self, src: _Unit, dst: _Unit, kind: str, pairs: list[tuple[str, str]]) -> None:
-        self.src, self.dst, self.n = src, dst, len(pairs)
-        self.src_vr = (c_uint * self.n)(*[src.vr(a) for a, _ in pairs])
-        self.dst_vr = (c_uint * self.n)(*[dst.vr(b) for _, b in pairs])
-        self.buf = (src.ctype[kind] * self.n)()
-        # an FMI 2.0 Boolean is an int, an FMI 3.0 one a bool: converted between the two
-        same = src.ctype[kind] is dst.ctype[kind]
-        self.out = self.buf if same else (dst.ctype[kind] * self.n)()
-        self._get, self._set = src.get[kind], dst.set[kind]
-        self.dst_names = [b for _, b in pairs]
-
-    def read(self) -> int:
-        return self._get(self.src.c, self.src_vr, self.n, self.buf)
+    def __init__(self, src: _Unit, dst: _Unit, pairs: list[tuple[str, str]]) -> None:
+        self.src, self.dst = src, dst
+        self.outs = src.values([a for a, _ in pairs])
+        ins = [b for _, b in pairs]
+        self.ins = dst.values(ins)
+        if self.ins.buf._type_ is self.outs.buf._type_:
+            self.ins = dst.values(ins, buf=self.outs.buf)
+        self.read = self.outs.read
 
     def write(self) -> int:
-        if self.out is not self.buf:
-            self.out[:] = self.buf[:]
-        return self._set(self.dst.c, self.dst_vr, self.n, self.out)
+        if self.ins.buf is not self.outs.buf:
+            self.ins.buf[:] = self.outs.buf[:]
+        return self.ins.write()
 
 
 class Master:
@@ -302,24 +283,17 @@ class Master:
             self.order = list(order) if order else [self.plant] + [n for n in names if n != self.plant]
             groups: dict[tuple[str, str, str], list[tuple[str, str]]] = {}
             for a, ca_, b, cb in system.connections:
-                groups.setdefault((a, b, self.units[a].kind[ca_]), []).append((ca_, cb))
-            self.links = [_Link(self.units[a], self.units[b], t, pairs)
-                          for (a, b, t), pairs in groups.items()]
+                groups.setdefault((a, b, self.units[a].inst.kind(ca_)), []).append((ca_, cb))
+            self.links = [_Link(self.units[a], self.units[b], pairs) for (a, b, _), pairs in groups.items()]
             p = self.units[self.plant]
-            for n in STATES:   # the start state is read from, and set on, these
-                p.vr(n)
-            self._count_vr = (c_uint * 1)(p.vr("step_count"))
-            rec = [p.vr(n) for n in RECORD_VARIABLES]
+            p.require(STATES)   # the start state is read from, and set on, these
+            self._count = p.values(["step_count"])
+            self._rec = p.values(RECORD_VARIABLES)
+            self._in_names = [n for n in PLANT_INPUTS if n in p.var]
+            self._in = p.values(self._in_names)
         except BaseException:
             self.close()
             raise
-        self._count = (c_int * 1)()
-        self._rec_vr = (c_uint * len(rec))(*rec)
-        self._rec = (c_double * len(rec))()
-        inputs = [n for n in PLANT_INPUTS if n in p.var]
-        self._in_names = inputs
-        self._in_vr = (c_uint * len(inputs))(*[p.vr(n) for n in inputs])
-        self._in = (c_double * len(inputs))()
 
     def close(self) -> None:
         for u in self.units.values():
@@ -334,7 +308,7 @@ class Master:
 
     # ------------------------------------------------------------------ plumbing
     def _fail(self, what: str) -> FMUError:
-        bad = [f"{n}: {m}" for n, s, m in self.messages if s > fmi2Warning]
+        bad = [f"{n}: {m}" for n, s, m in self.messages if s > WARNING]
         return FMUError(f"{what}" + (f": {bad[-1]}" if bad else ""))
 
     def _links_into(self, name: str) -> list[_Link]:
@@ -344,11 +318,17 @@ class Master:
         """All outputs are read first, then all inputs set: no input set here changes an
         output read here (a feedthrough FMU is seen as it was after its step)."""
         for ln in links:
-            if ln.read() > fmi2Warning:
+            if ln.read() > WARNING:
                 raise self._fail(f"reading {ln.src.name} for {ln.dst.name} failed")
         for ln in links:
-            if ln.write() > fmi2Warning:
+            if ln.write() > WARNING:
                 raise self._fail(f"transfer {ln.src.name} -> {ln.dst.name} refused")
+
+    def _read(self, values: Values, what: str) -> list:
+        """The plant's `values` now (its `what`), or FMUError with the FMU's message."""
+        if values.read() > WARNING:
+            raise self._fail(f"{self.system.label}: reading {what} of {self.plant} failed")
+        return values.buf[:]
 
     def _set(self, unit: _Unit, var: str, value: object, what: str) -> None:
         if not unit.set_value(var, value):
@@ -376,16 +356,16 @@ class Master:
         self.messages.clear()
         for name in self.order:
             u = self.units[name]
-            u.calls.reset()
+            u.inst.reset()
             for var, value in values[name].items():
                 self._set(u, var, value, "the value")
         for name in self.order:
-            self.units[name].calls.enter_initialization(0.0)
+            self.units[name].inst.enter_initialization(0.0)
         for _ in self.order:   # propagate start values through the connections, as libcosim does
             self._transfer(self.links)
         for name in self.order:
             try:
-                self.units[name].calls.exit_initialization()
+                self.units[name].inst.exit_initialization()
             except Exception:
                 raise self._fail(f"{self.system.label}: {name} refused to initialize") from None
         self._transfer(self.links)
@@ -422,7 +402,6 @@ class Master:
         t_stop = math.inf if stop is None else stop
         t_limit = size.horizon
         k, t, count = 0, 0.0, 0
-        p = self.units[self.plant]
         others = [n for n in self.order if n != self.plant]
         order = [self.plant] + others if self.early_return else self.order
         try:
@@ -430,33 +409,26 @@ class Master:
                 t_next = (k + 1) * h
                 if schedule is not None and t == k * h:
                     self._apply(schedule, t)
-                steps_done: dict[str, Step] = {}
-                strike, t_end = False, t_next
+                strike, t_end, fell_at = False, t_next, None
                 first = self.early_return and k == 0 and t == 0.0
                 for n in others + [self.plant] if first else order:
                     u = self.units[n]
                     if self.ordering == "gauss-seidel" or strike or first:
                         self._transfer(self._links_into(n))
                     if n == self.plant:   # the plant's inputs over this step, for the record
-                        p.get["Real"](p.c, self._in_vr, len(self._in_names), self._in)
-                        inputs_now = dict(zip(self._in_names, self._in[:], strict=False))
+                        inputs_now = dict(zip(self._in_names, self._read(self._in, "the inputs"), strict=False))
                     # a whole step is h itself (as without early return), not t_next - t
-                    steps_done[n] = st = u.do_step(t, h if t_end == t_next and t == k * h else t_end - t)
-                    if st.terminate or st.status > fmi2Warning:
+                    ended, reached = self._step(n, t, h if t_end == t_next and t == k * h else t_end - t)
+                    if ended:   # the biped ended the run (a fall)
+                        fell_at = reached
                         break
-                    if n == self.plant and st.early:   # a heel strike: the others step to it
+                    if n == self.plant and u.inst.returned_early:   # a heel strike: the others step to it
                         if first:
-                            raise InputError(f"the biped's first heel strike, at t = {st.time:.6g} s, falls in "
+                            raise InputError(f"the biped's first heel strike, at t = {reached:.6g} s, falls in "
                                              f"the first communication step (H = {h:g} s), which the "
                                              "other components take first; use a shorter H")
-                        strike, t_end = True, st.time
-                bad = [n for n, st in steps_done.items()   # the biped may end the run (a fall)
-                       if (st.status > fmi2Warning or st.terminate)
-                       and not (n == self.plant and st.terminate and st.status <= fmi2Discard)]
-                if bad:   # an error, or a component other than the biped that gave up
-                    version = self.units[bad[0]].calls.version
-                    raise self._fail(f"fmi{version}DoStep of {bad[0]} at t = {t:.9g} s failed")
-                ended = steps_done[self.plant].terminate
+                        strike, t_end = True, reached
+                ended = fell_at is not None
                 if strike:   # the biped's new inputs from the strike on
                     self._transfer(self._links_into(self.plant))
                     t = t_end
@@ -465,13 +437,11 @@ class Master:
                 else:
                     k += 1
                     t = t_next
-                p.get["Integer"](p.c, self._count_vr, 1, self._count)
-                new = self._count[0]
+                new = self._read(self._count, "the step count")[0]
                 if new > count + 1 and not ended:
                     raise two_strikes(h, t, count, new)
                 if new > count:
-                    p.get["Real"](p.c, self._rec_vr, len(self._rec), self._rec)
-                    rec = make_record(self._rec[:])
+                    rec = make_record(self._read(self._rec, "the record"))
                     rec["step"] = new
                     rec.update(inputs_now)
                     run.steps.append(rec)
@@ -481,9 +451,9 @@ class Master:
                 if ended:
                     run.fell = True
                     run.reason = next((m for n, s, m in reversed(self.messages)
-                                       if n == self.plant and s >= fmi2Warning),
+                                       if n == self.plant and s >= WARNING),
                                       "the biped's step was discarded")
-                    t = steps_done[self.plant].time
+                    t = fell_at
                     break
                 if self.ordering == "jacobi" and not strike:
                     self._transfer(self.links)
@@ -493,6 +463,18 @@ class Master:
             run.reason = short_run(count, steps, stop, t)
         run.end_time = t
         return run
+
+    def _step(self, name: str, t: float, dt: float) -> tuple[bool, float]:
+        """One doStep of component `name` from t: (the biped ended the run, the time reached);
+        FMUError when the step failed or a component other than the biped ended the run."""
+        inst = self.units[name].inst
+        try:
+            ended, reached = inst.do_step(t, dt)
+            if not ended or name == self.plant:
+                return ended, reached
+        except FMUError:
+            pass
+        raise self._fail(f"fmi{inst.version}DoStep of {name} at t = {t:.9g} s failed")
 
     def _apply(self, schedule: Schedule, t: float) -> None:
         values = schedule(t)
