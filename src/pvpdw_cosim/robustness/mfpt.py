@@ -1,0 +1,136 @@
+"""Mean first-passage time (MFPT) on rough terrain, by Monte Carlo (Byl & Tedrake 2009).
+
+The terrain is i.i.d. normal: every heel strike lands on a floor step dh ~ N(0, sigma^2).
+The first-passage time of a run is the number of heel strikes it takes, from the gait's
+post-impact state, before it falls; the MFPT is its mean. Each run is capped at `max_steps`
+strikes: a run that reaches the cap is censored, it counts with max_steps (so with censored
+runs the mean is a lower bound, and the result says so).
+
+Runs are computed in chunks on Dask (a LocalCluster by default, or a scheduler by address, as
+the atlas: `atlas.run`'s client helpers, and its workers' FMU cache) or in this process
+(`serial`); run i walks `terrain.rough_terrain(max_steps, sigma, seed, run=i)`, so the result
+depends only on the seed and the number of runs. The 95 % interval is the normal one of the
+mean, mean +- 1.96 s / sqrt(n).
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+import uuid
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.progress import Progress
+
+from .terrain import check_sigma, rough_terrain
+from .walker import Walker, steps_before_fall
+
+RUNS = 200
+MAX_STEPS = 10_000
+CHUNK = 10          # runs per Dask task
+Z95 = 1.959963984540054
+
+
+def run_chunk(sim, walker: Walker, sigma: float, seed: int, runs: Sequence[int], max_steps: int) -> list[int]:
+    """First-passage times of the given runs; -1 for a censored run."""
+    out = []
+    for i in runs:
+        r = walker.walk(sim, rough_terrain(max_steps, sigma, seed, run=i))
+        n = steps_before_fall(r, max_steps)
+        out.append(-1 if n is None else n)
+    return out
+
+
+def chunk_task(key: str, fmu: bytes, walker: Walker, sigma: float, seed: int, runs: list[int],
+               max_steps: int) -> list[int]:
+    """`run_chunk` on a Dask worker, with the worker's Simulator of the FMU `key`."""
+    from pvpdw_cosim.atlas.worker import fmu_copy
+    with fmu_copy(key, fmu).use() as sim:
+        return run_chunk(sim, walker, sigma, seed, runs, max_steps)
+
+
+def summary(times: Sequence[int], max_steps: int) -> dict:
+    """MFPT and its 95 % interval from first-passage times (-1: censored, counted as max_steps)."""
+    t = np.array(times, dtype=float)
+    censored = int(np.sum(t < 0))
+    t[t < 0] = max_steps
+    n = len(t)
+    mean = float(t.mean())
+    half = Z95 * float(t.std(ddof=1)) / math.sqrt(n) if n > 1 else math.nan
+    out = {"mfpt": mean, "ci95": [mean - half, mean + half] if n > 1 else None,
+           "runs": n, "falls": n - censored, "censored": censored, "max_steps": max_steps,
+           "min_steps": int(t.min()), "max_steps_seen": int(t.max())}
+    if censored:
+        out["lower_bound"] = True   # censored runs count with max_steps
+    return out
+
+
+def check_counts(runs: object, max_steps: object, seed: object) -> None:
+    for name, value, low in (("runs", runs, 1), ("max_steps", max_steps, 1), ("seed", seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise InputError(f"{name} must be a whole number >= {low}, got {value!r}")
+
+
+def monte_carlo(walker: Walker, sigma: float, runs: int = RUNS, seed: int = 0, max_steps: int = MAX_STEPS,
+                scheduler: str | None = None, workers: int | None = None, serial: bool = False,
+                progress: bool = True, say: Callable[[str], None] | None = None,
+                fmu_path=None) -> dict:
+    """The MFPT of `walker` at `sigma` from `runs` seeded runs (on Dask unless `serial`)."""
+    sigma = check_sigma(sigma)
+    check_counts(runs, max_steps, seed)
+    from pvpdw_cosim.fmu.build import ensure_fmu
+    fmu_path = fmu_path or ensure_fmu()
+    chunks = [list(range(i, min(i + CHUNK, runs))) for i in range(0, runs, CHUNK)]
+    bar = Progress([f"sigma {sigma:g} m"], [runs], enabled=progress, unit="runs")
+    times: list[int] = [0] * runs
+    t0 = time.perf_counter()
+    where = "serial"
+    try:
+        if serial:
+            from pvpdw_cosim.simulate import Simulator
+            with Simulator(fmu_path) as sim:
+                for k, chunk in enumerate(chunks):
+                    for i, n in zip(chunk, run_chunk(sim, walker, sigma, seed, chunk, max_steps), strict=True):
+                        times[i] = n
+                    bar.update(0, sum(len(c) for c in chunks[:k + 1]))
+        else:
+            where = _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, scheduler, workers, fmu_path, say)
+    finally:
+        bar.close()
+    out = {"method": "montecarlo", "controller": walker.controller, "sigma": sigma, "seed": seed,
+           **summary(times, max_steps), "wall_s": time.perf_counter() - t0, "where": where}
+    return out
+
+
+def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, scheduler, workers, fmu_path, say) -> str:
+    from distributed import as_completed
+
+    from pvpdw_cosim.atlas.run import _result, _start_client, _stop_client
+    client, cluster = _start_client(scheduler, workers)
+    fmu = fmu_path.read_bytes()
+    key = hashlib.sha256(fmu).hexdigest()
+    token = uuid.uuid4().hex[:12]
+    done = 0
+    futures = {}
+    try:
+        where = f"dask {'LocalCluster' if cluster else 'scheduler'} {client.scheduler.address}"
+        if say:
+            say(f"{len(chunks)} tasks of up to {CHUNK} runs on {where}")
+        for k, chunk in enumerate(chunks):
+            f = client.submit(chunk_task, key, fmu, walker, sigma, seed, chunk, max_steps,
+                              key=f"pvpdw-mfpt-{token}-{k}", pure=False)
+            futures[f.key] = (chunk, f)
+        for f in as_completed([f for _, f in futures.values()]):
+            chunk, _ = futures.pop(f.key)
+            for i, n in zip(chunk, _result(f), strict=True):
+                times[i] = n
+            done += len(chunk)
+            bar.update(0, done)
+        return where
+    finally:
+        for _, f in futures.values():
+            f.cancel()
+        _stop_client(client, cluster)
