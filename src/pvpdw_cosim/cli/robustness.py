@@ -1,10 +1,20 @@
-"""`pvpdw gsn`: the gait sensitivity norm and the floor-step limits of a walker's gait."""
+"""`pvpdw gsn`: the gait sensitivity norm and the floor-step limits of a walker's gait;
+`pvpdw mfpt`, `pvpdw mfpt-plot`, `pvpdw rough`: rough terrain (mean first-passage time)."""
 from __future__ import annotations
 
 import argparse
 import json
 
-from pvpdw_cosim.cli.args import add_param, parameters, positive, positive_int
+from pvpdw_cosim.cli.args import (
+    add_param,
+    count,
+    non_negative,
+    numbers,
+    output_file,
+    parameters,
+    positive,
+    positive_int,
+)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -22,6 +32,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="largest |dh| scanned (m, default 0.1)")
     add_param(p)
     p.set_defaults(func=cmd_gsn)
+    add_rough_parsers(sub)
 
 
 def cmd_gsn(args: argparse.Namespace) -> int:
@@ -45,3 +56,119 @@ def cmd_gsn(args: argparse.Namespace) -> int:
               f"{edge(ph['max_step_up'])}; tolerated beyond: down {ph['tolerated_beyond_down']}, "
               f"up {ph['tolerated_beyond_up']}")
     return 0
+
+
+# ---------------------------------------------------------------------------- rough terrain
+def _sigmas(text: str) -> list[float]:
+    values = numbers(text)
+    if not values or any(v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"sigma must be numbers >= 0 (m), got {text!r}")
+    return values
+
+
+def _walker_options(p: argparse.ArgumentParser) -> None:
+    from pvpdw_cosim.robustness.walker import CONTROLLERS
+    p.add_argument("--controller", default="none", help="none (the open loop on its stable gait) or "
+                   "stepcontrol (the step-to-step law holding the 1-period gait); a comma list for several")
+    p.set_defaults(controllers=CONTROLLERS)
+    add_param(p)
+
+
+def add_rough_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("mfpt", help="mean first-passage time (steps before a fall) on rough terrain",
+                       description="Mean number of steps before a fall when every heel strike lands on "
+                       "a floor step dh ~ N(0, sigma^2): by seeded Monte Carlo runs on Dask (95 %% "
+                       "interval, runs capped at --max-steps and counted as censored) and/or by a "
+                       "Markov chain on a mesh of the step map (Byl & Tedrake).")
+    p.add_argument("--sigma", type=_sigmas, required=True, metavar="S[,S...]", help="terrain std (m)")
+    p.add_argument("--method", choices=("montecarlo", "markov", "both"), default="montecarlo")
+    p.add_argument("--runs", type=positive_int, default=200, help="Monte Carlo runs (default 200)")
+    p.add_argument("--seed", type=count, default=0, help="terrain seed (default 0)")
+    p.add_argument("--max-steps", type=positive_int, default=10_000, metavar="L",
+                   help="step limit of a run (default 10000)")
+    p.add_argument("--resolution", type=positive, default=0.5, help="Markov mesh spacing, in spreads "
+                   "of one step's outcome (default 0.5)")
+    p.add_argument("--bins", type=positive_int, default=21, help="Markov quadrature nodes in dh (odd, default 21)")
+    p.add_argument("--max-points", type=positive_int, default=3000, help="Markov mesh size cap (default 3000)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (default: a LocalCluster)")
+    p.add_argument("--workers", type=positive_int, help="LocalCluster workers (default: the CPU count)")
+    p.add_argument("--serial", action="store_true", help="Monte Carlo in this process, without Dask")
+    p.add_argument("--out", metavar="FILE.json", help="also write the results to this JSON file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    _walker_options(p)
+    p.set_defaults(func=cmd_mfpt)
+
+    p = sub.add_parser("mfpt-plot", help="figure of MFPT against sigma from `pvpdw mfpt --out` files")
+    p.add_argument("results", nargs="+", metavar="FILE.json")
+    p.add_argument("--out", required=True, metavar="FIG.png")
+    p.set_defaults(func=cmd_mfpt_plot)
+
+    p = sub.add_parser("rough", help="walk one rough terrain and print every step",
+                       description="Walk from the gait over dh ~ N(0, sigma^2) per heel strike (the "
+                       "terrain of Monte Carlo run --run of seed --seed) and print each step.")
+    p.add_argument("--sigma", type=non_negative, required=True, metavar="S", help="terrain std (m)")
+    p.add_argument("--steps", type=positive_int, default=100, metavar="N")
+    p.add_argument("--seed", type=count, default=0)
+    p.add_argument("--run", type=count, default=0, help="run index of the terrain (default 0)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    _walker_options(p)
+    p.set_defaults(func=cmd_rough)
+
+
+def _controllers(args: argparse.Namespace) -> list[str]:
+    from pvpdw_cosim.errors import InputError
+    names = [c.strip() for c in args.controller.split(",") if c.strip()]
+    bad = [c for c in names if c not in args.controllers]
+    if bad or not names:
+        raise InputError(f"--controller must be {' or '.join(args.controllers)} (comma list), got {args.controller!r}")
+    return names
+
+
+def cmd_mfpt(args: argparse.Namespace) -> int:
+    from pvpdw_cosim.records import write_json_atomic
+    from pvpdw_cosim.robustness.mfpt import mfpt_study
+    out_path = output_file(args.out, (".json",)) if args.out else None
+    res = mfpt_study(parameters(args.param), args.sigma, _controllers(args), args.method, runs=args.runs,
+                     seed=args.seed, max_steps=args.max_steps, resolution=args.resolution, bins=args.bins,
+                     max_points=args.max_points, scheduler=args.scheduler, workers=args.workers,
+                     serial=args.serial, progress=not args.quiet)
+    if out_path:
+        write_json_atomic(out_path, res)
+    if args.json:
+        print(json.dumps(res, indent=1))
+        return 0
+    for r in res["results"]:
+        if r["method"] == "montecarlo":
+            ci = r["ci95"] or [float("nan")] * 2
+            print(f"{r['controller']:11s} sigma {r['sigma']:g} m  Monte Carlo: MFPT {r['mfpt']:.4g} steps "
+                  f"(95 % {ci[0]:.4g}..{ci[1]:.4g}), {r['runs']} runs, {r['censored']} censored at "
+                  f"{r['max_steps']}{' (a lower bound)' if r['censored'] else ''}, {r['wall_s']:.1f} s")
+        else:
+            v = "never falls" if r["mfpt"] is None else f"MFPT {r['mfpt']:.4g} steps"
+            print(f"{r['controller']:11s} sigma {r['sigma']:g} m  Markov chain: {v} (1/(1-lambda2) "
+                  f"{r['mfpt_lambda2'] if r['mfpt_lambda2'] is None else round(r['mfpt_lambda2'], 4)}), "
+                  f"{r['mesh_points']} mesh points, {r['wall_s']:.1f} s")
+    return 0
+
+
+def cmd_mfpt_plot(args: argparse.Namespace) -> int:
+    from pvpdw_cosim.plots.mfpt import plot_mfpt
+    from pvpdw_cosim.records import read_json
+    out = output_file(args.out, (".png", ".pdf", ".svg"))
+    plot_mfpt([read_json(f) for f in args.results], out)
+    print(out)
+    return 0
+
+
+def cmd_rough(args: argparse.Namespace) -> int:
+    from pvpdw_cosim.robustness.mfpt import rough_walk
+    controller = _controllers(args)
+    res = rough_walk(parameters(args.param), args.sigma, args.steps, args.seed, args.run, controller[0])
+    if args.json:
+        print(json.dumps(res, indent=1))
+        return 0
+    for s in res["steps"]:
+        print(f"step {s['step']:4d}  dh {s['dh']:+.6f} m  T {s['T']:.6f} s  alpha {s['alpha']:.6f} rad")
+    print(res["outcome"])
+    return 1 if res["fell"] else 0

@@ -134,3 +134,55 @@ def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, scheduler, work
         for _, f in futures.values():
             f.cancel()
         _stop_client(client, cluster)
+
+
+METHODS = ("montecarlo", "markov", "both")
+
+
+def mfpt_study(params: dict | None, sigmas: Sequence[float], controllers: Sequence[str] = ("none",),
+               method: str = "montecarlo", runs: int = RUNS, seed: int = 0, max_steps: int = MAX_STEPS,
+               resolution: float | None = None, bins: int | None = None, max_points: int | None = None,
+               scheduler: str | None = None, workers: int | None = None, serial: bool = False,
+               progress: bool = True) -> dict:
+    """MFPT at each sigma for each controller by `method` (montecarlo, markov or both)."""
+    from pvpdw_cosim.simulate import Simulator
+
+    from . import markov as mk
+    from .walker import make_walker
+    if method not in METHODS:
+        raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    sigmas = [check_sigma(s) for s in sigmas]
+    check_counts(runs, max_steps, seed)
+    chain_kw = {k: v for k, v in (("resolution", resolution), ("bins", bins), ("max_points", max_points))
+                if v is not None}
+    results = []
+    for ctrl in controllers:
+        walker = make_walker(params, ctrl)
+        for sigma in sigmas:
+            if method in ("montecarlo", "both"):
+                results.append(monte_carlo(walker, sigma, runs, seed, max_steps, scheduler, workers, serial,
+                                           progress))
+            if method in ("markov", "both"):
+                with Simulator() as sim:
+                    results.append(mk.markov(sim, walker, sigma, progress=progress, **chain_kw))
+    return {"params": dict(params or {}), "sigmas": sigmas, "controllers": list(controllers), "method": method,
+            "seed": seed, "runs": runs, "max_steps": max_steps, "results": results}
+
+
+def rough_walk(params: dict | None, sigma: float, steps: int, seed: int = 0, run: int = 0,
+               controller: str = "none") -> dict:
+    """One walk over the terrain of Monte Carlo run `run` of `seed`: every step's dh, T, alpha."""
+    from pvpdw_cosim.simulate import Simulator
+
+    from .walker import make_walker
+    check_counts(1, steps, seed)
+    walker = make_walker(params, controller)
+    terrain = rough_terrain(steps, sigma, seed, run=run)
+    with Simulator() as sim:
+        r = walker.walk(sim, terrain)
+    n = steps_before_fall(r, steps)
+    rows = [{"step": k, "dh": terrain[k], "T": s["T"], "alpha": s["alpha"], "state_plus": list(s["state_plus"])}
+            for k, s in enumerate(r.steps)]
+    outcome = (f"walked all {steps} steps" if n is None else f"fell after {n} steps: {r.reason}")
+    return {"params": dict(params or {}), "controller": controller, "sigma": check_sigma(sigma), "seed": seed,
+            "run": run, "fell": n is not None, "steps_before_fall": n, "outcome": outcome, "steps": rows}
