@@ -167,7 +167,7 @@ def cmd_rough(args: argparse.Namespace) -> int:
     res = rough_walk(parameters(args.param), args.sigma, args.steps, args.seed, args.run, controller[0])
     if args.json:
         print(json.dumps(res, indent=1))
-        return 0
+        return 1 if res["fell"] else 0
     for s in res["steps"]:
         print(f"step {s['step']:4d}  dh {s['dh']:+.6f} m  T {s['T']:.6f} s  alpha {s['alpha']:.6f} rad")
     print(res["outcome"])
