@@ -31,6 +31,7 @@ from .walker import Walker, steps_before_fall
 RUNS = 200
 MAX_STEPS = 10_000
 CHUNK = 10          # runs per Dask task
+WAIT_S = 1.0        # seconds between looks for finished tasks
 Z95 = 1.959963984540054
 
 
@@ -123,12 +124,18 @@ def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, scheduler, work
             f = client.submit(chunk_task, key, fmu, walker, sigma, seed, chunk, max_steps,
                               key=f"pvpdw-mfpt-{token}-{k}", pure=False)
             futures[f.key] = (chunk, f)
-        for f in as_completed([f for _, f in futures.values()]):
-            chunk, _ = futures.pop(f.key)
-            for i, n in zip(chunk, _result(f), strict=True):
-                times[i] = n
-            done += len(chunk)
-            bar.update(0, done)
+        pending = as_completed([f for _, f in futures.values()])
+        while not pending.is_empty():
+            if not pending.has_ready():   # a timed wait, so Ctrl-C gets through
+                with pending.thread_condition:
+                    pending.thread_condition.wait(timeout=WAIT_S)
+                continue
+            for f in pending.next_batch(block=False):
+                chunk, _ = futures.pop(f.key)
+                for i, n in zip(chunk, _result(f), strict=True):
+                    times[i] = n
+                done += len(chunk)
+                bar.update(0, done)
         return where
     finally:
         for _, f in futures.values():
