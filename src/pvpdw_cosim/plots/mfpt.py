@@ -51,5 +51,5 @@ def plot_mfpt(studies: Sequence[Mapping], out: str | Path) -> Path:
     ax.set_xlabel("terrain sigma (mm)")
     ax.set_ylabel("mean first-passage time (steps)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="lower left")
     return save(fig, out)

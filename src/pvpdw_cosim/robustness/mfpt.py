@@ -14,11 +14,12 @@ mean, mean +- 1.96 s / sqrt(n).
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -78,8 +79,9 @@ def check_counts(runs: object, max_steps: object, seed: object) -> None:
 def monte_carlo(walker: Walker, sigma: float, runs: int = RUNS, seed: int = 0, max_steps: int = MAX_STEPS,
                 scheduler: str | None = None, workers: int | None = None, serial: bool = False,
                 progress: bool = True, say: Callable[[str], None] | None = None,
-                fmu_path=None) -> dict:
-    """The MFPT of `walker` at `sigma` from `runs` seeded runs (on Dask unless `serial`)."""
+                fmu_path=None, client=None) -> dict:
+    """The MFPT of `walker` at `sigma` from `runs` seeded runs (on Dask unless `serial`: on
+    `client`, or on a cluster started for the call and stopped after it)."""
     sigma = check_sigma(sigma)
     check_counts(runs, max_steps, seed)
     from pvpdw_cosim.fmu.build import ensure_fmu
@@ -98,7 +100,8 @@ def monte_carlo(walker: Walker, sigma: float, runs: int = RUNS, seed: int = 0, m
                         times[i] = n
                     bar.update(0, sum(len(c) for c in chunks[:k + 1]))
         else:
-            where = _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, scheduler, workers, fmu_path, say)
+            with dask_client(scheduler, workers, client) as cl:
+                where = _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, cl, fmu_path, say)
     finally:
         bar.close()
     out = {"method": "montecarlo", "controller": walker.controller, "sigma": sigma, "seed": seed,
@@ -106,17 +109,32 @@ def monte_carlo(walker: Walker, sigma: float, runs: int = RUNS, seed: int = 0, m
     return out
 
 
-def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, scheduler, workers, fmu_path, say) -> str:
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None, client=None) -> Iterator:
+    """`client` itself, or a client of `scheduler` (or of a LocalCluster of `workers`) for the
+    block, closed after it (the atlas's helpers)."""
+    if client is not None:
+        yield client
+        return
+    from pvpdw_cosim.atlas.run import _start_client, _stop_client
+    client, cluster = _start_client(scheduler, workers)
+    try:
+        yield client
+    finally:
+        _stop_client(client, cluster)
+
+
+def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, client, fmu_path, say) -> str:
     from distributed import as_completed
 
-    from pvpdw_cosim.atlas.run import _result, _start_client, _stop_client
-    client, cluster = _start_client(scheduler, workers)
+    from pvpdw_cosim.atlas.run import _result
     fmu = fmu_path.read_bytes()
     key = hashlib.sha256(fmu).hexdigest()
     token = uuid.uuid4().hex[:12]
     done = 0
     futures = {}
     try:
+        cluster = client.cluster is not None
         where = f"dask {'LocalCluster' if cluster else 'scheduler'} {client.scheduler.address}"
         if say:
             say(f"{len(chunks)} tasks of up to {CHUNK} runs on {where}")
@@ -140,7 +158,6 @@ def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, scheduler, work
     finally:
         for _, f in futures.values():
             f.cancel()
-        _stop_client(client, cluster)
 
 
 METHODS = ("montecarlo", "markov", "both")
@@ -163,14 +180,17 @@ def mfpt_study(params: dict | None, sigmas: Sequence[float], controllers: Sequen
     chain_kw = {k: v for k, v in (("resolution", resolution), ("bins", bins), ("max_points", max_points))
                 if v is not None}
     results = []
-    for ctrl in controllers:
-        walker = make_walker(params, ctrl)
-        for sigma in sigmas:
-            if method in ("montecarlo", "both"):
-                results.append(monte_carlo(walker, sigma, runs, seed, max_steps, scheduler, workers, serial,
-                                           progress))
-            if method in ("markov", "both"):
-                with Simulator() as sim:
+    mc = method in ("montecarlo", "both")
+    with contextlib.ExitStack() as stack:
+        client = stack.enter_context(dask_client(scheduler, workers)) if mc and not serial else None
+        sim = stack.enter_context(Simulator()) if method != "montecarlo" else None
+        for ctrl in controllers:
+            walker = make_walker(params, ctrl)
+            for sigma in sigmas:
+                if mc:
+                    results.append(monte_carlo(walker, sigma, runs, seed, max_steps, serial=serial,
+                                               progress=progress, client=client))
+                if sim is not None:
                     results.append(mk.markov(sim, walker, sigma, progress=progress, **chain_kw))
     return {"params": dict(params or {}), "sigmas": sigmas, "controllers": list(controllers), "method": method,
             "seed": seed, "runs": runs, "max_steps": max_steps, "results": results}
