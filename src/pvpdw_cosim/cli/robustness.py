@@ -86,8 +86,10 @@ def add_rough_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=count, default=0, help="terrain seed (default 0)")
     p.add_argument("--max-steps", type=positive_int, default=10_000, metavar="L",
                    help="step limit of a run (default 10000)")
-    p.add_argument("--resolution", type=positive, default=0.5, help="Markov mesh spacing, in spreads "
-                   "of one step's outcome (default 0.5)")
+    # (the defaults are robustness.markov's RESOLUTION, BINS, MAX_POINTS: not imported here,
+    # since that module imports scipy and the parser must stay cheap to build)
+    p.add_argument("--resolution", type=positive, default=0.5, help="Markov mesh spacing, in "
+                   "spreads of one step's outcome (default 0.5)")
     p.add_argument("--bins", type=positive_int, default=21, help="Markov quadrature nodes in dh (odd, default 21)")
     p.add_argument("--max-points", type=positive_int, default=3000, help="Markov mesh size cap (default 3000)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (default: a LocalCluster)")

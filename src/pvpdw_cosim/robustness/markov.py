@@ -1,22 +1,22 @@
 """MFPT from a Markov chain on a mesh of the step map (Byl & Tedrake 2009).
 
-The mesh: points of the post-impact state space (theta1, theta2, dtheta1, dtheta2; after an
-uneven step the posture is not symmetric, so the whole state), grown from the gait's
-post-impact states over the states the walker reaches. Each point is stepped over the
-quadrature nodes of dh; an outcome farther than `resolution` from every mesh point (distance
-in units of each coordinate's spread on the terrain, see `scales`) becomes a new point, up to
-`max_points`; otherwise it goes to its nearest point. A fall goes to the absorbing state.
-
-The quadrature over dh ~ N(0, sigma^2): `bins` nodes at the centres of equal bins over
-+-`z_max` sigma (the outer bins reach to +-infinity), each carrying its bin's probability.
-Where the outcome of neighbouring nodes changes between surviving and falling, the edge is
-bisected to `edge_tol` sigma and becomes the boundary of their cells, so a state's fall
-probability is integrated to that accuracy, not to a bin.
+The mesh: points of the post-impact state (theta1, theta2, dtheta1, dtheta2; after an uneven
+step the posture is not symmetric, so the whole state), grown from the gait's post-impact
+states over the states the walker reaches. Each point is stepped over the quadrature nodes of
+dh ~ N(0, sigma^2): `bins` equal bins over +-`z_max` sigma (the outer ones open), each node
+carrying its bin's probability. Each outcome gets a fate: it fell, it is doomed (it falls
+within `probe` steps on level ground) or safe; where the fate changes between neighbouring
+nodes, the edge in dh is bisected to `edge_tol` sigma and becomes the cells' boundary. An
+outcome goes to the nearest mesh point of its fate, or becomes a new point when that is
+farther than resolution * (1 + d / grading) (distances in units of each coordinate's spread
+after one step from the gait, `scales`; d the outcome's distance from the gait), up to
+`max_points`. A fall goes to the absorbing state.
 
 With Q the transitions among the mesh points, the expected number of steps before the fall
 from point i is t_i = [(I - Q)^-1 1]_i - 1 (the fatal step is not counted, as in the Monte
 Carlo runs); the MFPT is t at the gait's point. The metastable estimate 1 / (1 - lambda_2),
-lambda_2 the largest eigenvalue of Q, is reported beside it.
+lambda_2 the largest eigenvalue of Q, is reported beside it. docs/robustness-of-gaits.md
+compares both with Monte Carlo: they agree only where the MFPT is short (below about 8).
 """
 from __future__ import annotations
 
@@ -35,10 +35,10 @@ from pvpdw_cosim.progress import Progress
 from .terrain import check_sigma
 from .walker import Walker
 
-BINS = 41
+BINS = 21
 Z_MAX = 5.0
 EDGE_TOL = 1e-3        # in units of sigma
-RESOLUTION = 0.25      # in units of each coordinate's spread
+RESOLUTION = 0.5       # in units of each coordinate's spread
 MAX_POINTS = 3000
 GRADING = 2.0          # the mesh coarsens with the distance from the gait (in spreads)
 PROBE = 10             # level-ground steps that tell a doomed state from a safe one
