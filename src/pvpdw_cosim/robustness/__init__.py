@@ -5,6 +5,9 @@ gsn      Hobbelen & Wisse's gait sensitivity norm of a stable (k-period) gait, f
 limits   the largest single floor step down and up a gait survives, and the tolerated steps
          beyond the first failure
 terrain  rough terrain: one floor step per heel strike from a seeded generator
+walker   a walker on rough terrain (open loop or step-to-step control) and its step map
+mfpt     mean first-passage time by seeded Monte Carlo runs (Dask or this process)
+markov   mean first-passage time from a Markov chain on a mesh of the step map
 """
 from .gsn import fmu_gsn, linear_gsn, stable_gait
 from .limits import step_limits
