@@ -31,12 +31,12 @@ def _folders(tree: Path) -> list[Path]:
     return sorted(p.parent for p in tree.glob("fmus/*/*/*/*/*/*/README.md"))
 
 
-def test_layout_covers_the_three_fmus_in_both_versions(tree):
+def test_layout_covers_the_four_fmus_in_both_versions(tree):
     got = {p.relative_to(tree / "fmus").parts for p in _folders(tree)}
     want = {(v, k, plat, "pvpdw-cosim", __version__, m)
             for v, plat in (("2.0", "linux64"), ("3.0", "x86_64-linux"))
             for k, m in (("cs", "pvpdw_biped"), ("me", "pvpdw_biped"), ("cs", "pvpdw_law"),
-                         ("cs", "pvpdw_stepcontrol"))}
+                         ("cs", "pvpdw_stepcontrol"), ("cs", "pvpdw_energytrack"))}
     assert got == want
     for folder in _folders(tree):
         m = folder.name
@@ -49,7 +49,7 @@ def test_layout_covers_the_three_fmus_in_both_versions(tree):
 
 def test_fmpy_cross_check_validator_finds_no_problems(tree):
     problems = {str(f): validate_test_fmu(str(f)) for f in _folders(tree)}
-    assert len(problems) == 8 and all(p == [] for p in problems.values()), problems
+    assert len(problems) == 10 and all(p == [] for p in problems.values()), problems
 
 
 def test_validator_can_fail(tree, tmp_path):

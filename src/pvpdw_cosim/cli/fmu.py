@@ -107,7 +107,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_build_fmu)
 
     p = sub.add_parser(
-        "cross-check", help="write the FMI Cross-Check tree of the three FMUs (FMI 2.0 and 3.0)",
+        "cross-check", help="write the FMI Cross-Check tree of the four FMUs (FMI 2.0 and 3.0)",
         description="Write fmus/<2.0|3.0>/<cs|me>/<platform>/pvpdw-cosim/<version>/<Model>/ with "
                     "<Model>.fmu, <Model>_ref.csv, <Model>_ref.opt (and the controllers' <Model>_in.csv) "
                     "and README.md for the biped and both controllers; each FMU carries the same "

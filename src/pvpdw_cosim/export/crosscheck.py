@@ -12,7 +12,7 @@ fmpy from the FMU's start values (the Table I gait). Every value is finite: befo
 heel strike (step_count = 0) the step outputs describe the start state (t_impact_last = the
 start time, alpha_last = alpha_prev_last = -theta1, `*_plus` = the start state, the others 0).
 
-`write_cross_check` writes the whole FMI Cross-Check tree of the three FMUs (`pvpdw
+`write_cross_check` writes the whole FMI Cross-Check tree of the four FMUs (`pvpdw
 cross-check DIR`): per FMU at most 10 chosen variables (REF_VARIABLES), the controllers fed the
 biped's outputs of the same run (`<model>_in.csv`), and the same run inside each FMU as an
 FMI-LS-REF experiment (github.com/modelica/fmi-ls-ref: extra/org.fmi-standard.fmi-ls-ref/
@@ -157,9 +157,11 @@ REF_VARIABLES = {
               "theta1_plus", "dtheta1_plus"],
     "pvpdw_law": ["u1", "u2"],
     "stepcontrol": ["dphi", "dphi_raw", "updates"],
+    "energytrack": ["dphi", "E_error"],
 }
 # a controller's recorded input: the biped outputs of the Table I run it is fed (same names)
-INPUTS = {"pvpdw_law": ["thetaH"], "stepcontrol": ["step_count", "theta1_plus", "dtheta1_plus", "dtheta2_plus"]}
+INPUTS = {"pvpdw_law": ["thetaH"], "stepcontrol": ["step_count", "theta1_plus", "dtheta1_plus", "dtheta2_plus"],
+          "energytrack": ["thetaH", "E"]}
 KINDS = {"cs": "CoSimulation", "me": "ModelExchange"}
 LS_REF = "extra/org.fmi-standard.fmi-ls-ref"
 LS_REF_VERSION = "1.0.0-alpha.1"
@@ -254,7 +256,7 @@ def model_dir(root: Path, fmi_version: str, kind: str, identifier: str) -> Path:
 
 
 def write_cross_check(root: str | Path, stop_time: float = STOP_TIME) -> list[Path]:
-    """Write the FMI Cross-Check tree of all three FMUs (FMI 2.0 and 3.0; the biped for
+    """Write the FMI Cross-Check tree of all four FMUs (FMI 2.0 and 3.0; the biped for
     co-simulation and model exchange, the controllers for co-simulation, fed the biped's
     outputs of the same run); each FMU carries its reference run as FMI-LS-REF under extra/.
     Returns the model folders."""
