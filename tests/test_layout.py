@@ -162,6 +162,9 @@ def test_cli_defaults_agree_with_the_features():
     s = Scheme()
     assert (s.elements, s.degree, s.points) == (cli_periodic.ELEMENTS, cli_periodic.DEGREE, cli_periodic.POINTS)
     assert tuple(cli_bench.ROWS) == tuple(ALL_ROWS)
+    from pvpdw_cosim.cli.args import FMU_MODELS
+    from pvpdw_cosim.systems.controllers import MODELS
+    assert tuple(MODELS) == FMU_MODELS
 
 
 def test_one_entry_point():

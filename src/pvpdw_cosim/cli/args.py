@@ -11,6 +11,10 @@ from pathlib import Path
 
 from pvpdw_cosim.errors import InputError
 
+# the FMUs the package builds (pvpdw_cosim.systems.controllers.MODELS; tests/test_layout.py
+# holds the two equal): a literal here, so building the parser imports no feature
+FMU_MODELS = ("biped", "pvpdw_law", "stepcontrol", "energytrack")
+
 
 def number(text: str) -> float:
     """A finite number."""

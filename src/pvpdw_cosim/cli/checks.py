@@ -5,7 +5,7 @@ import argparse
 import json
 import os
 
-from pvpdw_cosim.cli.args import count, positive_int
+from pvpdw_cosim.cli.args import FMU_MODELS, count, positive_int
 
 
 def cmd_fuzz(args: argparse.Namespace) -> int:
@@ -73,7 +73,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                        "each: exports, imports, Mach-O CPU type; the Linux aarch64 binary under "
                        "qemu-user and the Windows DLL under wine walk N heel strikes, compared with "
                        "this machine's binary (docs/fmu.md, Platforms).")
-    p.add_argument("--model", choices=("biped", "pvpdw_law", "stepcontrol"), default="biped",
+    p.add_argument("--model", choices=FMU_MODELS, default="biped",
                    help="which FMU (default biped)")
     p.add_argument("--fmu", help="check this FMU instead of building one (with --model naming it)")
     p.add_argument("--steps", type=positive_int, default=3, help="heel strikes to walk (default 3)")

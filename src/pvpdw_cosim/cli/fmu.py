@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from pvpdw_cosim.cli.args import output_dir, positive
+from pvpdw_cosim.cli.args import FMU_MODELS, output_dir, positive
 
 
 def cmd_build_fmu(args: argparse.Namespace) -> int:
@@ -87,7 +87,7 @@ def cmd_export_c(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("build-fmu", help="build the FMU (co-simulation + model exchange)")
-    p.add_argument("--model", choices=("biped", "pvpdw_law", "stepcontrol"), default="biped",
+    p.add_argument("--model", choices=FMU_MODELS, default="biped",
                    help="the biped (default) or one of the controller FMUs (co-simulation only)")
     p.add_argument("--out", help="where to write the FMU (default ./<model identifier>.fmu, e.g. "
                                  "./pvpdw_biped.fmu)")
