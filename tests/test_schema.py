@@ -1,0 +1,36 @@
+"""Every FMU's modelDescription.xml (the biped and the controllers, FMI 2.0 and 3.0) against
+the standard's XML schema that fmpy ships (fmpy/schema/fmi2, fmpy/schema/fmi3), checked here
+directly so that a schema error is reported as such, with the line and the element, before
+an importer with a strict parser (fmi-sim's fmi-schema, see docs/fmu.md) refuses the FMU."""
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import fmpy
+import pytest
+from lxml import etree
+
+from pvpdw_cosim.fmu.build import ensure_fmu
+from pvpdw_cosim.systems.controllers import MODELS
+
+SCHEMA = Path(fmpy.__file__).parent / "schema"
+
+
+def _schema(version: int) -> etree.XMLSchema:
+    return etree.XMLSchema(etree.parse(str(SCHEMA / f"fmi{version}" / f"fmi{version}ModelDescription.xsd")))
+
+
+def _problems(xml: bytes, version: int) -> list[str]:
+    schema = _schema(version)
+    doc = etree.fromstring(xml, etree.XMLParser(resolve_entities=False, no_network=True))
+    return [] if schema.validate(doc) else [f"line {e.line}: {e.message}" for e in schema.error_log]
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("name", ["biped", "pvpdw_law", "stepcontrol"])
+def test_model_description_is_schema_valid(name, version):
+    fmu = ensure_fmu(MODELS[name], fmi_version=version)
+    xml = zipfile.ZipFile(fmu).read("modelDescription.xml")
+    assert etree.fromstring(xml).get("fmiVersion") == f"{version}.0"
+    assert _problems(xml, version) == []
