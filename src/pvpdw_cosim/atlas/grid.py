@@ -133,6 +133,7 @@ class Settings:
     record: int = 32                # steps classified after a transient that did not settle
     record_cycles: int = 2          # cycles recorded after an early-settled transient
     cell: Mapping | None = None     # another cell kind's definition (atlas.cells); None: the gait
+    lyapunov_steps: int = 60        # steps of an aperiodic cell's Lyapunov exponent (0: none)
 
     def __post_init__(self) -> None:
         if self.cell is not None:
@@ -147,10 +148,14 @@ class Settings:
             raise InputError(f"early must be True or False, got {self.early!r}")
         if self.cell is not None and not self.early:
             raise InputError("a basin's cells settle early: no fixed transient")
-        for name, least in (("max_transient", 0), ("record", 2), ("record_cycles", 2)):
+        for name, least in (("max_transient", 0), ("record", 2), ("record_cycles", 2),
+                            ("lyapunov_steps", 0)):
             x = getattr(self, name)
             if isinstance(x, bool) or not isinstance(x, int) or x < least:
                 raise InputError(f"{_opt(name)} must be a whole number >= {least}, got {x!r}")
+        from pvpdw_cosim.robustness.lyapunov import MAX_STEPS as MOST
+        if self.lyapunov_steps > MOST:
+            raise InputError(f"--lyapunov-steps must be at most {MOST}, got {self.lyapunov_steps}")
         # the longest run of a cell (row.compute_cell) must fit in one FMU run
         from pvpdw_cosim.simulate import MAX_STEPS
         if self.longest_run() > MAX_STEPS:
@@ -164,8 +169,15 @@ class Settings:
         return self.max_transient + max(self.record, (self.record_cycles + 1) * MAX_PERIOD)
 
     def to_dict(self) -> dict:
+        """The fields; `cell` and `lyapunov_steps` only when set, so a store made without
+        them (or before them) has the same settings as one made with them off."""
         return {k: getattr(self, k) for k in self.__dataclass_fields__
-                if k != "cell" or self.cell is not None}   # a gait atlas's as before cell kinds
+                if (k != "cell" or self.cell is not None) and (k != "lyapunov_steps" or self.lyapunov_steps)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Settings:
+        """The Settings of `to_dict` (a missing `lyapunov_steps` is 0: a store without it)."""
+        return cls(**{"lyapunov_steps": 0, **d})
 
     @property
     def coordinates(self) -> tuple[str, ...]:
@@ -296,7 +308,7 @@ class Grid:
         """The Grid of `to_dict` (InputError when `d` is not one)."""
         try:
             return cls(tuple(Axis(n, tuple(v)) for n, v in d["axes"].items()), d["fixed"], d["along"],
-                       Settings(**d["settings"]))
+                       Settings.from_dict(d["settings"]))
         except (KeyError, TypeError, AttributeError) as e:
             raise InputError(f"not a grid description ({type(e).__name__}: {e})") from None
 

@@ -3,7 +3,11 @@
 A cell is a gait by simulation at one parameter set from one start state: the FMU walks an
 early-settled transient (atlas.settle) or the fixed one of a sweep, and the recorded steps
 give the class (period k, 0 aperiodic, -1 fall, -3 no gait: at rest or dying out) and the
-cycle values (pvpdw_cosim.cycle).
+cycle values (pvpdw_cosim.cycle). An aperiodic cell also gets its largest Lyapunov exponent
+(`lyapunov`, per step, robustness.lyapunov.largest_exponent from the cell's end state over
+`settings.lyapunov_steps` steps after LYAPUNOV_ALIGN aligning ones): positive is chaos, zero or
+negative a slow transient; NaN for every other class, and for an aperiodic cell that falls
+on the way.
 A row walks the cells along the carried axis as a sweep does: each cell starts from the last
 post-impact state of the last cell that walked, the first from the row's start state.
 
@@ -22,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from pvpdw_cosim.cycle import cycle_values, not_a_gait
-from pvpdw_cosim.errors import InputError
+from pvpdw_cosim.errors import GaitNotFound, InputError
 from pvpdw_cosim.params import robot
 from pvpdw_cosim.steady.gait import settle
 from pvpdw_cosim.steady.period import MAX_PERIOD, detect_period
@@ -42,6 +46,9 @@ SCALARS: dict[str, Any] = {
     "steps_simulated": np.int32, "transient": np.int32, "rhs_evaluations": np.int64,
     "elapsed": np.float64,
 }
+
+LYAPUNOV = {"lyapunov": np.float64}   # the scalar of a store with Settings.lyapunov_steps > 0
+LYAPUNOV_ALIGN = 20   # steps that turn the tangent vector before the exponent's mean
 
 
 class Code(IntEnum):
@@ -95,8 +102,32 @@ def compute_cell(sim, params: Mapping[str, float], start: Sequence[float], setti
     """The gait at `params` from post-impact state `start`; a cell of another kind
     (`settings.cell`, atlas.cells) takes its start from `params` instead."""
     if settings.cell is not None:
-        return kind_cell(sim, params, settings, walk)
-    return walk(sim, params, start, settings, fixed)
+        cell = kind_cell(sim, params, settings, walk)
+    else:
+        cell = walk(sim, params, start, settings, fixed)
+    if settings.lyapunov_steps:
+        t0 = time.perf_counter()
+        cell["lyapunov"] = exponent(sim, params, cell, settings.lyapunov_steps)
+        cell["elapsed"] += time.perf_counter() - t0
+    return cell
+
+
+def scalars(settings: Settings) -> dict[str, Any]:
+    """The per-cell scalars (name -> dtype) of an atlas with `settings`."""
+    return SCALARS | extra_scalars(settings.cell) | (LYAPUNOV if settings.lyapunov_steps else {})
+
+
+def exponent(sim, params: Mapping[str, float], cell: Mapping, steps: int) -> float:
+    """The largest Lyapunov exponent of an aperiodic `cell` from its end state (NaN for any
+    other class, or when the walker falls on the way)."""
+    from pvpdw_cosim.robustness.lyapunov import largest_exponent
+    if cell["period"] != APERIODIC:
+        return math.nan
+    try:
+        return largest_exponent(robot(params), state=cell["state"], steps=steps, discard=0,
+                                align=LYAPUNOV_ALIGN, sim=sim).exponent
+    except GaitNotFound:
+        return math.nan
 
 
 def walk(sim, params: Mapping[str, float], start: Sequence[float], settings: Settings,
@@ -163,7 +194,7 @@ def compute_row(sim, row_params: Mapping[str, float], along: str, values: Sequen
         state = carry(cell, state)
         cells.append(cell)
     out: dict[str, Any] = {"start": np.array(seed["start"], dtype=float)}
-    for key, dtype in (SCALARS | extra_scalars(settings.cell)).items():
+    for key, dtype in scalars(settings).items():
         out[key] = np.array([c[key] for c in cells], dtype=dtype)
     out["alpha"] = np.array([c["alpha"] for c in cells])
     out["state"] = np.array([c["state"] for c in cells])

@@ -48,9 +48,9 @@ from pvpdw_cosim.params import STATES
 from pvpdw_cosim.records import replacing, versions, write_json_atomic
 from pvpdw_cosim.steady.period import MAX_PERIOD
 
-from .cells import COORDINATES, EXTRA, extra_scalars
+from .cells import COORDINATES, EXTRA
 from .grid import Grid
-from .row import REASON_CHARS, SCALARS, Code
+from .row import LYAPUNOV, REASON_CHARS, SCALARS, Code, scalars
 
 FORMAT = "pvpdw-atlas/2"
 LOCK = ".pvpdw-atlas.lock"
@@ -68,7 +68,8 @@ CHECKED = (*CELL_VARS, "start")   # a row's chunks, each with its digest in `che
 def cell_vars(grid: Grid) -> tuple[str, ...]:
     """The per-cell variables of `grid`'s store: CELL_VARS and those of its cell kind (whose
     coordinates may take a variable's name: a basin's `alpha` axis)."""
-    return (*(v for v in CELL_VARS if v not in grid.names), *extra_scalars(grid.settings.cell))
+    extra = [v for v in scalars(grid.settings) if v not in SCALARS]
+    return (*(v for v in CELL_VARS if v not in grid.names), *extra)
 
 
 def checked(grid: Grid) -> tuple[str, ...]:
@@ -155,7 +156,7 @@ def _layout(grid: Grid) -> dict[str, tuple[tuple[str, ...], tuple[int, ...], tup
     rshape = tuple(len(a) for a in grid.row_axes)
     cell_chunks = tuple(n if name == grid.along else 1 for name, n in zip(dims, shape, strict=True))
     out = {key: (dims, shape, cell_chunks, np.dtype(dt))
-           for key, dt in (SCALARS | extra_scalars(grid.settings.cell)).items()}
+           for key, dt in scalars(grid.settings).items()}
     if "alpha" not in dims:   # a basin's section coordinate alpha replaces the cycle's alphas
         out["alpha"] = (dims + ("step",), shape + (MAX_PERIOD,), cell_chunks + (MAX_PERIOD,),
                         np.dtype(float))
@@ -191,6 +192,9 @@ def _template(grid: Grid, meta: Mapping):
     ds = xr.Dataset(data, coords=coords, attrs=dict(meta))
     ds["period"].attrs["meaning"] = ("k: period-k gait (1..16); 0: aperiodic; -1: fall; -2: not computed; "
                                      "-3: no gait (at rest or dying out, reason in fall_reason)")
+    if "lyapunov" in ds.data_vars:
+        ds["lyapunov"].attrs["meaning"] = ("largest Lyapunov exponent per step of an aperiodic cell "
+                                           "(> 0: chaos); NaN for the other classes")
     for name, unit in (("speed", "m/s"), ("step_period", "s"), ("dX", "m"), ("cycle_time", "s"),
                        ("alpha", "rad"), ("elapsed", "s")):
         if name in ds.data_vars:
@@ -239,7 +243,7 @@ def interrupted(path: str | Path) -> bool:
         return False   # a foreign or older store: never cleared
     if any(p.name not in (".zarray", ".zattrs") for p in (path / "done").glob("*")):
         return False   # a row is marked done: no creation leaves that
-    names = {*CELL_VARS, *ROW_VARS, *COORDS, *STATES, *COORDINATES, *EXTRA_VARS}
+    names = {*CELL_VARS, *ROW_VARS, *COORDS, *STATES, *COORDINATES, *EXTRA_VARS, *LYAPUNOV}
     for p in path.iterdir():
         if p.name in (LOCK, ".zgroup", ".zattrs", ".zmetadata") or p.name.startswith(".pvpdw-atlas"):
             continue
@@ -447,7 +451,9 @@ class Store:
         done, _ = self.verify()
         cells = np.expand_dims(done, self._along)
         period = np.where(cells, np.asarray(self.arrays["period"][...]), NOT_DONE)
-        return summarize(self.grid.names, period, np.asarray(self.arrays["steps_simulated"][...]), done)
+        lyap = np.asarray(self.arrays["lyapunov"][...]) if "lyapunov" in self.arrays else None
+        return summarize(self.grid.names, period, np.asarray(self.arrays["steps_simulated"][...]), done,
+                         lyap)
 
 
 def _diff(a: Any, b: Any, path: str = "") -> str:
@@ -501,9 +507,13 @@ def class_label(code: int) -> str:
     return labels.get(int(code), f"period {int(code)}")
 
 
-def summarize(names: list[str], period: np.ndarray, steps: np.ndarray, done: np.ndarray) -> dict:
+def summarize(names: list[str], period: np.ndarray, steps: np.ndarray, done: np.ndarray,
+              lyapunov: np.ndarray | None = None) -> dict:
     """What an atlas holds: cells per class (and their fraction of the cells computed: for a
-    basin, the basin fraction of each attractor), steps simulated (per class and in all)."""
+    basin, the basin fraction of each attractor), steps simulated (per class and in all).
+    With the cells' Lyapunov exponents, the aperiodic class is split into "chaotic" cells
+    (a positive exponent) and "transient" ones (the others: not positive, or NaN when the
+    walker fell on the way)."""
     computed = period != NOT_DONE
     classes = {}
     for code in sorted(set(period[computed].ravel().tolist()), key=lambda c: (c <= 0, abs(c))):
@@ -511,6 +521,9 @@ def summarize(names: list[str], period: np.ndarray, steps: np.ndarray, done: np.
         classes[class_label(code)] = {
             "cells": int(m.sum()), "fraction": int(m.sum()) / int(computed.sum()),
             "steps_per_cell": round(float(steps[m].mean()), 1)}
+        if lyapunov is not None and code == int(Code.APERIODIC):
+            chaotic = int((m & (lyapunov > 0)).sum())
+            classes["aperiodic"] |= {"chaotic": chaotic, "transient": int(m.sum()) - chaotic}
     return {"shape": dict(zip(names, period.shape, strict=True)),
             "cells": int(period.size), "cells_computed": int(computed.sum()),
             "rows_done": int(done.sum()), "rows": int(done.size),

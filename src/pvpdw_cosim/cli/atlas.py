@@ -13,6 +13,7 @@ SETTLE_TOL = 1e-10
 MAX_TRANSIENT = 300
 RECORD = 32
 RECORD_CYCLES = 2
+LYAPUNOV_STEPS = 60
 CONNECT_TIMEOUT = 10.0   # atlas.run.CONNECT_TIMEOUT
 LARGE_CELLS = 250_000    # atlas.grid.LARGE_CELLS
 
@@ -22,7 +23,8 @@ def cmd_atlas(args: argparse.Namespace) -> int:
     from pvpdw_cosim.atlas.run import run_atlas
     settings = Settings(tol=args.tol, period_tol=args.period_tol, early=not args.fixed_transient,
                         settle_tol=args.settle_tol, max_transient=args.max_transient,
-                        record=args.record, record_cycles=args.record_cycles)
+                        record=args.record, record_cycles=args.record_cycles,
+                        lyapunov_steps=args.lyapunov_steps)
     grid = parse_grid(args.grid, args.set, args.along, settings)
     command = _command_line(args)
     s = run_atlas(grid, args.out, resume=args.resume, scheduler=args.scheduler,
@@ -47,7 +49,7 @@ def _command_line(args: argparse.Namespace) -> str:
     for s in args.set or []:
         words += ["--set", s]
     for opt in ("along", "out", "scheduler", "workers", "tol", "period_tol", "settle_tol",
-                "max_transient", "record", "record_cycles"):
+                "max_transient", "record", "record_cycles", "lyapunov_steps"):
         value = getattr(args, opt)
         if value is not None:
             words += ["--" + opt.replace("_", "-"), f"{value:g}" if isinstance(value, float) else str(value)]
@@ -116,6 +118,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help=f"steps classified after an unsettled transient (default {RECORD})")
     p.add_argument("--record-cycles", type=positive_int, default=RECORD_CYCLES,
                    help=f"cycles recorded after a settled transient (default {RECORD_CYCLES})")
+    p.add_argument("--lyapunov-steps", type=count, default=LYAPUNOV_STEPS, metavar="N",
+                   help=f"steps of the largest Lyapunov exponent of each aperiodic cell, from its "
+                        f"end state (variable `lyapunov`; > 0: chaos; default {LYAPUNOV_STEPS}, "
+                        f"0: none)")
     p.add_argument("--fixed-transient", action="store_true",
                    help="no early settling: every cell walks --max-transient + --record steps, "
                         "as a sweep's values do")
