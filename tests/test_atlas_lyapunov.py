@@ -72,3 +72,13 @@ def test_a_store_without_the_variable_reads_and_resumes(tmp_path, fmu_path):
     assert "lyapunov" not in ds.data_vars
     assert ds["period"].values.T.tolist() == [[2, 0], [2, 0]]
     assert "chaotic" not in json.loads((out / SUMMARY).read_text())["classes"]["aperiodic"]
+
+
+def test_cli_option_default_and_bad_value(capsys):
+    from pvpdw_cosim.cli import atlas as cli
+    from pvpdw_cosim.cli import main
+    assert cli.LYAPUNOV_STEPS == Settings().lyapunov_steps
+    with pytest.raises(SystemExit) as e:
+        main(["atlas", *(w for g in GRIDS for w in ("--grid", g)), "--out", "x", "--lyapunov-steps", "-1"])
+    assert e.value.code == 2
+    assert "--lyapunov-steps: must be >= 0, got -1" in capsys.readouterr().err
