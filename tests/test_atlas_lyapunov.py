@@ -77,7 +77,7 @@ def test_a_store_without_the_variable_reads_and_resumes(tmp_path, fmu_path):
 def test_cli_option_default_and_bad_value(capsys):
     from pvpdw_cosim.cli import atlas as cli
     from pvpdw_cosim.cli import main
-    assert cli.LYAPUNOV_STEPS == Settings().lyapunov_steps
+    assert Settings().lyapunov_steps == cli.LYAPUNOV_STEPS
     with pytest.raises(SystemExit) as e:
         main(["atlas", *(w for g in GRIDS for w in ("--grid", g)), "--out", "x", "--lyapunov-steps", "-1"])
     assert e.value.code == 2
