@@ -82,3 +82,15 @@ def test_cli_option_default_and_bad_value(capsys):
         main(["atlas", *(w for g in GRIDS for w in ("--grid", g)), "--out", "x", "--lyapunov-steps", "-1"])
     assert e.value.code == 2
     assert "--lyapunov-steps: must be >= 0, got -1" in capsys.readouterr().err
+
+
+def test_atlas_plot_draws_the_exponent_of_the_aperiodic_cells(store):
+    from pvpdw_cosim.plots.atlas import plot_atlas
+    ds = load(store)
+    fig = plot_atlas(ds)
+    panel = next(ax for ax in fig.axes if ax.get_title().startswith("aperiodic cells"))
+    drawn = panel.collections[0].get_array()          # (R, l_T), NaN masked
+    assert drawn.mask.tolist() == np.isnan(ds["lyapunov"].values.T).tolist()
+    assert np.array_equal(drawn.compressed(), ds["lyapunov"].values.T[~drawn.mask])
+    ds_off = ds.drop_vars("lyapunov")
+    assert not any(ax.get_title().startswith("aperiodic cells") for ax in plot_atlas(ds_off).axes)

@@ -1,7 +1,9 @@
 """Heat maps of an atlas (pvpdw_cosim.atlas): gait class, speed and SR over two parameters.
 
 The class map has a discrete legend (1, 2, 4, 8, 16, another period, aperiodic, fall, not
-computed); speed and SR have colour bars. Further grid dimensions are fixed with `at`.
+computed); speed and SR have colour bars, and so has the Lyapunov exponent of the aperiodic
+cells (red: chaos, blue: a slow transient), a fourth map when the store has any. Further grid
+dimensions are fixed with `at`.
 Curves are drawn over all three maps: the JSON files of `pvpdw curve` (curve.json: doubling,
 fold and validity curves, pvpdw_cosim.plots.curves), or CSV files (a column for each of the
 two parameters, optionally `curve` to split them into lines and `label` to name them).
@@ -110,10 +112,12 @@ def _edges(v: np.ndarray) -> np.ndarray:
 
 def plot_atlas(ds, x: str | None = None, y: str | None = None,
                at: Mapping[str, float] | None = None, curves: Sequence[str | Path] = ()):
-    """The figure: class, speed and SR maps over (x, y)."""
+    """The figure: class, speed and SR maps over (x, y), and the Lyapunov exponent's."""
     sl, x, y = select(ds, x, y, at)
     X, Y = _edges(sl[x].values), _edges(sl[y].values)
-    fig, axes = subplots(1, 3, figsize=(16, 4.8))
+    lyap = sl["lyapunov"].values if "lyapunov" in sl.data_vars else np.array([np.nan])
+    chaos = bool(np.isfinite(lyap).any())
+    fig, axes = subplots(1, 4 if chaos else 3, figsize=(21 if chaos else 16, 4.8))
     fig.set_layout_engine("constrained")
     cmap = ListedColormap([c for _, _, c in CLASSES])
     codes = class_codes(sl["period"].values)
@@ -131,6 +135,13 @@ def plot_atlas(ds, x: str | None = None, y: str | None = None,
         ax.set_facecolor("#3b3b3b")   # falls (and cells not computed) show as the fall colour
         fig.colorbar(mesh, ax=ax, label=title)
         ax.set_title(title + " (dark: no gait)")
+    if chaos:
+        top = float(np.nanmax(np.abs(lyap))) or 1.0
+        mesh = axes[3].pcolormesh(X, Y, np.ma.masked_invalid(lyap), cmap="RdBu_r", vmin=-top, vmax=top,
+                                  shading="flat")
+        axes[3].set_facecolor("#d9d9d9")
+        fig.colorbar(mesh, ax=axes[3], label="largest Lyapunov exponent [1/step]")
+        axes[3].set_title("aperiodic cells: > 0 chaos (grey: other classes)")
     json_files = [c for c in curves if str(c).endswith(".json")]
     lines = read_curves([c for c in curves if not str(c).endswith(".json")], x, y)
     styles = ["-", "--", ":", "-."]
