@@ -91,7 +91,7 @@ def basin_grid(grids: Sequence[str], sets: Sequence[str] | None = None,
     base = settings or Settings()
     cell = {"kind": "basin", "period": ref.period, "section": point, "controller": ref.controller}
     kw = base.to_dict() | {"cell": cell}
-    return Grid(axes, fixed, None, Settings(**kw)), ref
+    return Grid(axes, fixed, None, Settings.from_dict(kw)), ref   # keeps lyapunov_steps = 0
 
 
 def run_basin(grids: Sequence[str], out: str | Path, sets: Sequence[str] | None = None,
