@@ -94,3 +94,12 @@ def test_atlas_plot_draws_the_exponent_of_the_aperiodic_cells(store):
     assert np.array_equal(drawn.compressed(), ds["lyapunov"].values.T[~drawn.mask])
     ds_off = ds.drop_vars("lyapunov")
     assert not any(ax.get_title().startswith("aperiodic cells") for ax in plot_atlas(ds_off).axes)
+
+
+def test_a_basin_grid_keeps_the_exponent_setting():
+    from pvpdw_cosim.robustness.basin import Reference, basin_grid
+    ref = Reference(1, {"alpha": 0.2, "dtheta1": -1.0, "dtheta2": -0.5}, None)
+    for steps in (0, 25):
+        grid, _ = basin_grid(["alpha=0.18,0.2", "dtheta1=-1.1,-1.0"], ref=ref,
+                             settings=Settings(lyapunov_steps=steps))
+        assert grid.settings.lyapunov_steps == steps
