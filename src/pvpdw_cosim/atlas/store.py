@@ -7,6 +7,10 @@ dtheta2). Per cell: `period` (k, or a `row.Code`: 0 aperiodic, -1 fall, -2 not c
 `cycle_time`, `alpha` (per step of the cycle; for an aperiodic gait the last 16 recorded
 steps), `spread`, `steps_simulated`, `transient`, `rhs_evaluations`, `fall_reason`, `state`
 (the last post-impact state), `elapsed` (seconds; the only timing, left out of comparisons).
+With `Settings.lyapunov_steps` > 0 also `lyapunov` (an aperiodic cell's largest Lyapunov
+exponent per step, NaN for the other classes; summary.json splits the aperiodic cells into
+"chaotic", a positive exponent, and "transient"); a store without it reads and resumes as one
+made with lyapunov_steps = 0.
 A basin store (atlas.cells) adds `attractor` and `steps_to_settle`; its section coordinate
 `alpha`, a dimension, replaces the cycle's `alpha`.
 Per row: `start` (the state its first cell started from), `checksum` (a digest of each of the
