@@ -12,6 +12,18 @@
  * and after it layer_can_log and layer_log (the logger call).
  */
 #define NX N_STATES
+/* A layer may keep FMU state of its own (LAYER_STATE: struct members), fill it at each heel
+ * strike (ON_HEEL_STRIKE(m): the per-step outputs just updated) and clear it with the
+ * defaults (ON_DEFAULTS(m)); the FMI 3 layer keeps its strike_records there. */
+#ifndef LAYER_STATE
+#define LAYER_STATE
+#endif
+#ifndef ON_HEEL_STRIKE
+#define ON_HEEL_STRIKE(m) ((void)0)
+#endif
+#ifndef ON_DEFAULTS
+#define ON_DEFAULTS(m) ((void)0)
+#endif
 /* Value references are unique across types (model/variables.py): Reals 0 .. N_REAL - 1 index
  * m->r directly, the Integers and Booleans follow in blocks of their own. */
 #define IV(vr) ((vr) - VR_INTEGER_BASE)   /* index into m->iv */
@@ -51,6 +63,7 @@ typedef struct {
     int tol_importer_defined;  /* the importer's experiment set-up came with a tolerance */
     double tol_importer;       /* that tolerance, clamped to tol's valid range */
     Integrator ig;
+    LAYER_STATE
     /* ---- not part of the FMU state */
     char instance_name[128];
     char start_file[1024];   /* the FMI 2 layer's resources/start_values.txt (fmi2_shared.inc) */
@@ -221,6 +234,7 @@ static int heel_strike(Model *m, double t, double *x, char *reason, size_t n) {
     m->r[VR_theta2_plus] = xp[1];
     m->r[VR_dtheta1_plus] = xp[2];
     m->r[VR_dtheta2_plus] = xp[3];
+    ON_HEEL_STRIKE(m);   /* as step_count: a non-physical strike has its record too */
     logmsg(m, GLUE_OK, LOG_EVENTS, "heel strike %d at t = %.12g s: alpha = %.10g rad, T = %.10g s, "
            "dX = %.10g m, SR = %.10g, impulse = (%.6g, %.6g) N s", (int)m->iv[IV(VR_step_count)], t,
            alpha, T, desc[0], desc[3], imp[0], imp[1]);
@@ -463,6 +477,7 @@ static void set_defaults(Model *m) {
     m->tol_importer_defined = 0;
     m->tol_importer = 0;
     memset(&m->ig, 0, sizeof m->ig);
+    ON_DEFAULTS(m);
 }
 
 

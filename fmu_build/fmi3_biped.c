@@ -7,6 +7,13 @@
  * strike time). With event mode used as well, the step stops before the impact and asks for
  * event handling; the impact is applied in fmi3UpdateDiscreteStates. Without event mode the
  * impact is applied inside the step. A fall ends the run: terminateSimulation (status fmi3OK).
+ * Heel-strike records in bulk: the Float64 array output strike_records [STRIKE_K][STRIKE_NREC]
+ * holds the record of each heel strike of the last fmi3DoStep (row j: its j-th strike, in the
+ * columns of STRIKE_COLUMN_VR), strike_records_filled counts them (cleared at each fmi3DoStep).
+ * The tunable Int32 parameter strikes_per_return (1 .. STRIKE_K, start 1) is how many heel
+ * strikes an fmi3DoStep with early return (and without event mode) goes through before it
+ * returns early: 1 is a return at each strike; STRIKE_K lets one call span that many, and the
+ * importer reads them in one fmi3GetFloat64. Without early return the rows wrap (row j % STRIKE_K).
  * Model exchange: as in FMI 2.0, with the two event indicators as Float64 variables.
  * Every fmi3* function is exported; those that do not apply (clocks, configuration mode,
  * scheduled execution, types the model does not have) return fmi3Error with a message.
@@ -40,6 +47,25 @@ typedef struct {
 #define GLUE_DISCARD fmi3Discard
 #define GLUE_ERROR fmi3Error
 #define SETREAL_NAME "fmi3SetFloat64"
+
+/* The record of a heel strike, as pvpdw_cosim.simulate.RECORD_VARIABLES orders it (and
+ * pvpdw_cosim.fmu.description.STRIKE_COLUMNS declares it). */
+static const int STRIKE_COLUMN_VR[] = {
+    VR_t_impact_last, VR_alpha_prev_last, VR_alpha_last, VR_T_last, VR_dX_last, VR_v_last, VR_dE_last,
+    VR_abs_work_last, VR_SR_last, VR_impulse_x_last, VR_impulse_y_last, VR_liftoff_speed_last,
+    VR_E_loss_last, VR_theta1_plus, VR_theta2_plus, VR_dtheta1_plus, VR_dtheta2_plus};
+#define STRIKE_K 64
+#define STRIKE_NREC ((int)(sizeof STRIKE_COLUMN_VR / sizeof *STRIKE_COLUMN_VR))
+#define STRIKE_VALUES ((size_t)STRIKE_K * (size_t)STRIKE_NREC)
+#define LAYER_STATE double strikes[STRIKE_K][sizeof STRIKE_COLUMN_VR / sizeof *STRIKE_COLUMN_VR]; \
+    int strikes_filled, strikes_per_return;
+#define ON_HEEL_STRIKE(m)                                                     \
+    do {                                                                      \
+        double *row_ = (m)->strikes[(m)->strikes_filled % STRIKE_K];          \
+        for (int k_ = 0; k_ < STRIKE_NREC; k_++) row_[k_] = (m)->r[STRIKE_COLUMN_VR[k_]]; \
+        (m)->strikes_filled++;                                                \
+    } while (0)
+#define ON_DEFAULTS(m) ((m)->strikes_filled = 0, (m)->strikes_per_return = 1)
 #include "biped_model.inc"
 
 static int layer_can_log(const Model *m) { return m->cb.log != NULL; }
@@ -51,6 +77,10 @@ static void layer_log(Model *m, fmi3Status status, const char *category, const c
 /* Value references beyond the table's: the independent variable and the event indicators. */
 #define VR_TIME ((unsigned)N_VR)
 #define VR_INDICATOR(k) ((unsigned)N_VR + 1u + (unsigned)(k))
+/* then the bulk records (description.fmi3_extra_references numbers them alike) */
+#define VR_STRIKES VR_INDICATOR(N_INDICATORS)
+#define VR_STRIKES_FILLED (VR_STRIKES + 1u)
+#define VR_STRIKES_PER_RETURN (VR_STRIKES + 2u)
 
 #define CHECK(m, fn, allowed) check_state((m), (fn), (allowed))
 
@@ -135,14 +165,29 @@ fmi3Status fmi3EnterEventMode(fmi3Instance c) {
 /* ------------------------------------------------------------------ getters and setters */
 static const char *const VT_NAME3[] = {"Float64", "Int32", "Boolean"};
 
+static VarType vr_type3(fmi3ValueReference vr) {
+    if (vr == VR_TIME || (vr >= VR_INDICATOR(0) && vr <= VR_STRIKES)) return VT_REAL;
+    if (vr == VR_STRIKES_FILLED || vr == VR_STRIKES_PER_RETURN) return VT_INTEGER;
+    return vr_type(vr);
+}
+
+static const char *vr_name3(fmi3ValueReference vr) {
+    if (vr == VR_TIME) return "time";
+    if (vr == VR_STRIKES) return "strike_records";
+    if (vr == VR_STRIKES_FILLED) return "strike_records_filled";
+    if (vr == VR_STRIKES_PER_RETURN) return "strikes_per_return";
+    if (vr >= VR_INDICATOR(0) && vr < VR_STRIKES) return "an event indicator";
+    return vr_name(vr);
+}
+
 static int vr_ok3(Model *m, const char *fn, fmi3ValueReference vr, VarType want) {
-    VarType t = vr_type(vr);
+    VarType t = vr_type3(vr);
     if (t == want) return 1;
     if (t == VT_NONE)
         logmsg(m, fmi3Error, LOG_ERROR, "%s: unknown value reference %u", fn, (unsigned)vr);
     else
         logmsg(m, fmi3Error, LOG_ERROR, "%s: value reference %u is %s, a%s %s variable (use fmi3%s%s)", fn,
-               (unsigned)vr, vr_name(vr), t == VT_INTEGER ? "n" : "", VT_NAME3[t],
+               (unsigned)vr, vr_name3(vr), t == VT_INTEGER ? "n" : "", VT_NAME3[t],
                strncmp(fn, "fmi3Get", 7) == 0 ? "Get" : "Set", VT_NAME3[t]);
     return 0;
 }
@@ -150,19 +195,29 @@ static int vr_ok3(Model *m, const char *fn, fmi3ValueReference vr, VarType want)
 fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 value[], size_t nv) {
     Model *m = (Model *)c;
     double x[NX], z[N_INDICATORS];
+    size_t want = 0, o = 0;
     if (!CHECK(m, "fmi3GetFloat64", ST_ANY)) return fmi3Error;
-    if (!counts_ok(m, "fmi3GetFloat64", n, nv, vr, value)) return fmi3Error;
-    for (size_t i = 0; i < n; i++)
-        if (vr[i] != VR_TIME && !(vr[i] >= VR_INDICATOR(0) && vr[i] < VR_INDICATOR(N_INDICATORS)) &&
-            !vr_ok3(m, "fmi3GetFloat64", vr[i], VT_REAL))
-            return fmi3Error;
+    if (n > 0 && (!vr || !value)) return FAIL(m, "fmi3GetFloat64: null array");
+    for (size_t i = 0; i < n; i++) {
+        if (!vr_ok3(m, "fmi3GetFloat64", vr[i], VT_REAL)) return fmi3Error;
+        want += vr[i] == VR_STRIKES ? STRIKE_VALUES : 1;
+    }
+    if (nv != want)
+        return FAIL(m, "fmi3GetFloat64: %zu values for %zu value references, expected %zu (strike_records "
+                    "is an array of %d x %d, every other variable a scalar)", nv, n, want, STRIKE_K, STRIKE_NREC);
     update_outputs(m);
     get_x(m, x);
     indicators(m, x, z);
     for (size_t i = 0; i < n; i++) {
-        if (vr[i] == VR_TIME) value[i] = m->time;
-        else if (vr[i] >= VR_INDICATOR(0)) value[i] = z[vr[i] - VR_INDICATOR(0)];
-        else value[i] = m->r[vr[i]];
+        if (vr[i] == VR_STRIKES) {
+            memcpy(value + o, m->strikes, sizeof m->strikes);
+            o += STRIKE_VALUES;
+            continue;
+        }
+        if (vr[i] == VR_TIME) value[o] = m->time;
+        else if (vr[i] >= VR_INDICATOR(0)) value[o] = z[vr[i] - VR_INDICATOR(0)];
+        else value[o] = m->r[vr[i]];
+        o++;
     }
     return fmi3OK;
 }
@@ -173,7 +228,8 @@ fmi3Status fmi3GetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
     if (!counts_ok(m, "fmi3GetInt32", n, nv, vr, value)) return fmi3Error;
     for (size_t i = 0; i < n; i++) {
         if (!vr_ok3(m, "fmi3GetInt32", vr[i], VT_INTEGER)) return fmi3Error;
-        value[i] = m->iv[IV(vr[i])];
+        value[i] = vr[i] == VR_STRIKES_FILLED ? m->strikes_filled :
+                   vr[i] == VR_STRIKES_PER_RETURN ? m->strikes_per_return : m->iv[IV(vr[i])];
     }
     return fmi3OK;
 }
@@ -198,6 +254,8 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     for (size_t i = 0; i < n; i++) {   /* check everything first: a refused call changes nothing */
         int kind;
         if (!vr_ok3(m, "fmi3SetFloat64", vr[i], VT_REAL)) return fmi3Error;
+        if (vr[i] >= (unsigned)N_REAL)
+            return FAIL(m, "fmi3SetFloat64: %s cannot be set (not a parameter, state or input)", vr_name3(vr[i]));
         kind = REAL_KIND[vr[i]];
         if (kind == KIND_STATE && m->type == KIND_ME && (m->mode & (ST_EVENT | ST_CONT))) {
             /* as fmi3SetContinuousStates */
@@ -224,10 +282,17 @@ fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
     Model *m = (Model *)c;
     if (!CHECK(m, "fmi3SetInt32", ST_ANY)) return fmi3Error;
     if (!counts_ok(m, "fmi3SetInt32", n, nv, vr, value)) return fmi3Error;
-    for (size_t i = 0; i < n; i++) {
+    for (size_t i = 0; i < n; i++) {   /* check everything first: a refused call changes nothing */
         if (!vr_ok3(m, "fmi3SetInt32", vr[i], VT_INTEGER)) return fmi3Error;
-        return FAIL(m, "fmi3SetInt32: %s is an output and cannot be set", INTEGER_NAME[IV(vr[i])]);
+        if (vr[i] != VR_STRIKES_PER_RETURN)
+            return FAIL(m, "fmi3SetInt32: %s is an output and cannot be set", vr_name3(vr[i]));
+        if (!(m->mode & (ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_STEP_DONE)))
+            return FAIL(m, "fmi3SetInt32: strikes_per_return can only be set before a step or in event mode");
+        if (value[i] < 1 || value[i] > STRIKE_K)
+            return FAIL(m, "fmi3SetInt32: strikes_per_return = %d is outside [1, %d] (the rows of strike_records)",
+                        (int)value[i], STRIKE_K);
     }
+    for (size_t i = 0; i < n; i++) m->strikes_per_return = value[i];
     return fmi3OK;
 }
 
@@ -424,16 +489,28 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 tc, fmi3Float64 h, fmi3Boolean
                       fmi3Float64 *lastSuccessfulTime) {
     Model *m = (Model *)c;
     fmi3Status status;
-    int stopped = 0;
+    double end;
+    int stopped;
     (void)noSetPrior;
     if (!CHECK(m, "fmi3DoStep", ST_STEP_DONE)) return fmi3Error;
     if (m->type != KIND_CS) return FAIL(m, "fmi3DoStep: instance is not a co-simulation instance");
     if (!dostep_args_ok(m, tc, h, eventHandlingNeeded, terminate, earlyReturn, lastSuccessfulTime)) return fmi3Error;
-    status = cs_advance(m, m->time + h, m->cb.early_return_allowed ? &stopped : NULL);
-    if (status == fmi3OK && stopped) {
-        *earlyReturn = fmi3True;
-        if (m->cb.event_mode_used) *eventHandlingNeeded = fmi3True;   /* the impact: fmi3UpdateDiscreteStates */
-        else status = cs_event(m);
+    end = m->time + h;
+    m->strikes_filled = 0;
+    for (;;) {   /* each heel strike: return early, or apply it and go on (strikes_per_return) */
+        stopped = 0;
+        status = cs_advance(m, end, m->cb.early_return_allowed ? &stopped : NULL);
+        if (status != fmi3OK || !stopped) break;
+        if (m->cb.event_mode_used) {   /* the impact: fmi3UpdateDiscreteStates */
+            *earlyReturn = fmi3True;
+            *eventHandlingNeeded = fmi3True;
+            break;
+        }
+        status = cs_event(m);
+        if (status != fmi3OK || m->strikes_filled >= m->strikes_per_return) {
+            *earlyReturn = fmi3True;
+            break;
+        }
     }
     update_counters(m);
     *lastSuccessfulTime = m->last_successful_time;

@@ -11,11 +11,13 @@ MAX_TIME simulated seconds) is refused before it starts.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import gc
 import math
 import shutil
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import fmpy
@@ -24,7 +26,7 @@ import numpy as np
 from pvpdw_cosim import params as parameters
 from pvpdw_cosim import presets
 from pvpdw_cosim.errors import DataError, FMUError, InputError, PvpdwError
-from pvpdw_cosim.fmi_binding import REAL, Instance
+from pvpdw_cosim.fmi_binding import REAL, WARNING, Instance
 from pvpdw_cosim.fmu.build import ensure_fmu
 from pvpdw_cosim.model.variables import load
 from pvpdw_cosim.params import STATES
@@ -53,7 +55,8 @@ MAX_TIME = 1e6              # simulated seconds of one run (about 10^6 steps)
 # (the swing foot cannot strike again that soon; the inputs change only where they differ)
 SCHEDULE_LAG = 1e-9
 # with FMI 3 early return a communication step ends at the next heel strike; it is at most
-# this long, so a run without a stop time still comes back to Python (Ctrl-C) now and then
+# this long, so a run without a stop time still comes back to Python (Ctrl-C) now and then;
+# one that goes through a bulk of heel strikes (BulkRecords) is at most this long per row
 FMI3_HORIZON = 10.0
 Schedule = Sequence[Mapping[str, float] | float] | Callable[[int], Mapping[str, float] | float]
 
@@ -90,6 +93,47 @@ def json_record(rec: Mapping) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in rec.items()}
 
 
+class BulkRecords:
+    """The heel-strike records of an FMI 3 FMU that keeps them in bulk (fmu_build/fmi3_biped.c:
+    the array output strike_records, one row per strike of the last fmi3DoStep, in the columns
+    RECORD_VARIABLES; strike_records_filled; the tunable strikes_per_return), read in one call."""
+
+    def __init__(self, inst: Instance) -> None:
+        rows, cols = (int(d.start) for d in inst.var["strike_records"].dimensions)
+        if cols != len(RECORD_VARIABLES):
+            raise DataError(f"{inst.label}: strike_records has {cols} columns, not the {len(RECORD_VARIABLES)} "
+                            "of a heel-strike record")
+        self.rows, self.label = rows, inst.label
+        self.buf = (ctypes.c_double * (rows * cols))()
+        self.array = np.frombuffer(self.buf).reshape(rows, cols)   # (the same memory)
+        vr = (ctypes.c_uint * 1)(inst.vr("strike_records"))
+        self._read = partial(inst.unchecked["get Real"], inst.handle, vr, ctypes.c_size_t(1), self.buf,
+                             ctypes.c_size_t(rows * cols))
+        self._filled = inst.values(["strike_records_filled"])
+        self._per_return = inst.values(["strikes_per_return"])
+        self.reset()
+
+    def reset(self) -> None:
+        """After fmi3Reset: strikes_per_return is at its start value, 1."""
+        self._per_return.buf[0] = 1
+
+    def per_return(self, k: int) -> None:
+        """Let each fmi3DoStep go through k heel strikes before it returns (set when it changes)."""
+        if self._per_return.buf[0] != k:
+            self._per_return.buf[0] = k
+            if self._per_return.write() > WARNING:
+                raise FMUError(f"{self.label}: the FMU refused strikes_per_return = {k}")
+
+    def records(self) -> list[dict]:
+        """The records of the heel strikes of the last fmi3DoStep."""
+        n = self._filled.values()[0]
+        if n == 0:
+            return []
+        if n > self.rows or self._read() > WARNING:
+            raise FMUError(f"{self.label}: could not read the {n} heel-strike records of the last step")
+        return [make_record(r) for r in self.array[:n].tolist()]
+
+
 class Simulator:
     """A reusable co-simulation instance of the biped FMU (FMI 2.0 or 3.0).
 
@@ -124,6 +168,7 @@ class Simulator:
         self._count_values = self.inst.values(["step_count"])
         self._series_names = [n for n in SERIES if self.inst.kind(n) == REAL]
         self._series_values = self.inst.values(self._series_names)
+        self._bulk = BulkRecords(self.inst) if self.inst.early_return and "strike_records" in self.inst.var else None
         self._saved = None
         self.time, self.fell, self.reason, self._count, self._held = 0.0, False, None, 0, {}
 
@@ -177,6 +222,8 @@ class Simulator:
         if not self._fresh:
             self._free_saved()
             self.inst.reset()
+            if self._bulk is not None:
+                self._bulk.reset()
         self._fresh = False
         self.messages.clear()
         self._held = {**{n: float(load()[n].start) for n in INPUTS}, **dict(zip(TORQUES, u_ext)), **others}
@@ -354,6 +401,8 @@ class Simulator:
         with _gc_off():
             if series_dt:
                 run.series = self._series_run(run, n_max, t_end, series_dt, stop)
+            elif schedule is None and stop is None and self._bulk is not None:
+                self._strikes_bulk(run, n_max, t_end)
             else:
                 strike = self._strike_early if self.inst.early_return else self._strike_halving
                 t_stop = math.inf if t_end is None else t_end
@@ -370,6 +419,22 @@ class Simulator:
         run.end_time = self.time
         run.state = tuple(self.get(STATES))
         return run
+
+    def _strikes_bulk(self, run: Run, n_max: float, t_end: float | None) -> None:
+        """Heel strikes in bulk: each fmi3DoStep goes through up to `rows` of them (no more
+        than the run still needs) and their records are read in one call. The same solver
+        path as `_strike_early`: the strikes' times and records are the same, bit for bit."""
+        inst, bulk = self.inst, self._bulk
+        t_stop = math.inf if t_end is None else t_end
+        while len(run.steps) < n_max and not self.fell and self.time < t_stop - 1e-12:
+            bulk.per_return(int(min(bulk.rows, n_max - len(run.steps))))
+            ended, self.time = inst.do_step(self.time, min(t_stop - self.time, FMI3_HORIZON * bulk.rows))
+            run.steps += bulk.records()
+            if ended:
+                self._end()
+        self._count = len(run.steps)
+        if not self.fell:   # the stepping API returns at each heel strike
+            bulk.per_return(1)
 
     def _series_run(self, run: Run, n_max: float, t_end: float | None, series_dt: float,
                     stop: Callable[[list[dict]], bool] | None) -> dict[str, np.ndarray]:

@@ -140,13 +140,50 @@ def model_description(table: Table, guid: str, jacobian_sparsity: ca.Function,
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
 
+# The heel-strike records in bulk of the biped's FMI 3.0 layer (fmu_build/fmi3_biped.c):
+# strike_records [STRIKE_ROWS][len(STRIKE_COLUMNS)], one row per heel strike of the last
+# fmi3DoStep, in the columns pvpdw_cosim.simulate.RECORD_VARIABLES reads one by one.
+STRIKE_ROWS = 64
+STRIKE_COLUMNS = ("t_impact_last", "alpha_prev_last", "alpha_last", "T_last", "dX_last", "v_last", "dE_last",
+                  "abs_work_last", "SR_last", "impulse_x_last", "impulse_y_last", "liftoff_speed_last",
+                  "E_loss_last", "theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
+STRIKE_VARIABLES = ("strike_records", "strike_records_filled", "strikes_per_return")
+
+
+def has_strike_records(model: FMUModel) -> bool:
+    """Does `model`'s FMI 3.0 layer keep the heel-strike records in bulk (fmi3_biped.c)?"""
+    return "fmi3_biped.c" in model.layer3
+
+
 def fmi3_extra_references(table: Table, model: FMUModel = BIPED) -> dict[str, int]:
     """The value references FMI 3.0 adds after the table's (as fmu_build/fmi3_biped.c numbers
     them from N_VR, one past the last): the independent variable `time`, then one Float64 per
-    event indicator (FMI 3.0 names event indicators by variable)."""
+    event indicator (FMI 3.0 names event indicators by variable), then STRIKE_VARIABLES if
+    the layer has them."""
     first = max(v.value_reference for v in table.variables) + 1
     names = ["time"] + [f"indicator_{n}" for n in model.indicators]
+    names += list(STRIKE_VARIABLES) if has_strike_records(model) else []
     return {n: first + i for i, n in enumerate(names)}
+
+
+def _strike_variables(mv: ET.Element, extra: dict[str, int]) -> list[str]:
+    """Declare the bulk heel-strike records (see STRIKE_ROWS) in ModelVariables `mv`; the
+    value references of its outputs."""
+    vr = {n: str(extra[n]) for n in STRIKE_VARIABLES}
+    rec = ET.SubElement(mv, "Float64", name="strike_records", valueReference=vr["strike_records"],
+                        causality="output", variability="discrete", initial="calculated",
+                        description="the records of the heel strikes of the last fmi3DoStep, one row per "
+                                    "strike (row j % rows: its j-th), columns " + " ".join(STRIKE_COLUMNS))
+    ET.SubElement(rec, "Dimension", start=str(STRIKE_ROWS))
+    ET.SubElement(rec, "Dimension", start=str(len(STRIKE_COLUMNS)))
+    ET.SubElement(mv, "Int32", name="strike_records_filled", valueReference=vr["strike_records_filled"],
+                  causality="output", variability="discrete", initial="calculated",
+                  description="heel strikes recorded in strike_records since the last fmi3DoStep began")
+    ET.SubElement(mv, "Int32", name="strikes_per_return", valueReference=vr["strikes_per_return"],
+                  causality="parameter", variability="tunable", start="1", min="1", max=str(STRIKE_ROWS),
+                  description="with early return (without event mode): the heel strikes an fmi3DoStep "
+                              "goes through before it returns early (1: at each)")
+    return [vr["strike_records"], vr["strike_records_filled"]]
 
 
 def _variable3(v: Variable, vr_of: dict[str, int]) -> ET.Element:
@@ -201,17 +238,22 @@ def model_description3(table: Table, guid: str, jacobian_sparsity: ca.Function,
         ET.SubElement(mv, "Float64", name=f"indicator_{n}", valueReference=str(extra[f"indicator_{n}"]),
                       causality="local", variability="continuous",
                       description=f"event indicator {n} (model/hybrid.py INDICATORS)")
+    strikes = _strike_variables(mv, extra) if has_strike_records(model) else []
     deps = _dependencies(table, jacobian_sparsity, vr_of)
     ms = ET.SubElement(root, "ModelStructure")
     for v in table.variables:
         if v.causality == "output":
             ET.SubElement(ms, "Output", valueReference=str(v.value_reference), dependencies=deps.get(v.name, ""))
+    for ref in strikes:
+        ET.SubElement(ms, "Output", valueReference=ref)
     for v in table.section("derivative"):
         ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(v.value_reference),
                       dependencies=deps[v.name])
     for v in table.variables:
         if v.causality == "output" or v.section == "derivative":
             ET.SubElement(ms, "InitialUnknown", valueReference=str(v.value_reference))
+    for ref in strikes:
+        ET.SubElement(ms, "InitialUnknown", valueReference=ref)
     for n in model.indicators:
         ET.SubElement(ms, "EventIndicator", valueReference=str(extra[f"indicator_{n}"]))
     ET.indent(root)
