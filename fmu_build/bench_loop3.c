@@ -1,14 +1,17 @@
 /*
  * bench_loop3.c: the benchmark's C loop for an FMI 3.0 FMU (`pvpdw bench`, row c-loop-3): it
  * dlopens the binary and walks N heel strikes with the FMI 3 calls
- * pvpdw_cosim.simulate.Simulator makes for an FMU that returns early at each heel strike:
- * per strike one fmi3DoStep (of at most `horizon` s, returning at the strike) and one
- * fmi3GetFloat64 (the record); step_count is read only when the run ended (a fall may follow a
- * strike in the same step). No FMU state is saved.
+ * pvpdw_cosim.simulate.Simulator makes for an FMU that keeps its heel-strike records in bulk
+ * (strike_records, fmu_build/fmi3_biped.c): per fmi3DoStep (of at most `horizon` s, returning
+ * early after strikes_per_return = min(rows, strikes still wanted) heel strikes) one
+ * fmi3GetInt32 (strike_records_filled) and, when it is not 0, one fmi3GetFloat64 of the whole
+ * array; strikes_per_return is set when it changes (and back to 1 after the run). No FMU state
+ * is saved.
  * Built by src/pvpdw_cosim/bench/fmi3.py with the C compiler and fmpy's FMI 3 headers.
  *
  *     bench_loop3 lib guid steps repeats warmup tol horizon vr_tol vr_u1,vr_u2 vr_x(4) x(4)
- *                 vr_count vr_rhs vr_rec(list)          lists comma-separated, vr_rhs -1: none
+ *                 vr_count vr_rhs vr_strikes,vr_filled,vr_per_return,rows,cols
+ *                                                       lists comma-separated, vr_rhs -1: none
  *
  * CPU time is clock_gettime(CLOCK_PROCESS_CPUTIME_ID) around each run (reset, initialization,
  * the steps). Prints one JSON object {"steps", "fell", "do_steps", "n_rhs", "cpu": [...],
@@ -26,6 +29,7 @@
 #include "fmi3Functions.h"
 
 #define MAX_REC 64
+#define MAX_VALUES 4096
 #define MAX_REPEATS 1000
 
 static int list(const char *s, double *out, int cap) {
@@ -58,6 +62,7 @@ static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String ca
 static struct {
     fmi3ResetTYPE *Reset;
     fmi3SetFloat64TYPE *SetFloat64;
+    fmi3SetInt32TYPE *SetInt32;
     fmi3GetFloat64TYPE *GetFloat64;
     fmi3GetInt32TYPE *GetInt32;
     fmi3EnterInitializationModeTYPE *EnterInit;
@@ -67,18 +72,20 @@ static struct {
 
 static struct {
     double tol, horizon, x0[4], first[MAX_REC];
-    fmi3ValueReference vr_tol, vr_u[2], vr_x[4], vr_count, vr_rhs, vr_rec[MAX_REC];
-    int n_rec, fell;
+    fmi3ValueReference vr_tol, vr_u[2], vr_x[4], vr_count, vr_rhs, vr_strikes, vr_filled, vr_per_return;
+    int n_rec, rows, fell;
     long do_steps, steps;
 } R;
 
 /* Reset, initialize at the start state, walk n heel strikes. 0 or an exit code. */
 static int walk(fmi3Instance c, long n) {
+    static double rec[MAX_VALUES];
     const double u0[2] = {0, 0};
-    double t = 0, t_last, rec[MAX_REC];
-    fmi3Int32 count = 0, newc;
+    double t = 0, t_last;
+    long count = 0;
+    fmi3Int32 filled, per = 1, want;
     fmi3Boolean event, terminate, early;
-    CHECK(F.Reset(c));
+    CHECK(F.Reset(c));   /* strikes_per_return is 1 again */
     CHECK(F.SetFloat64(c, &R.vr_tol, 1, &R.tol, 1));
     CHECK(F.SetFloat64(c, R.vr_u, 2, u0, 2));
     CHECK(F.SetFloat64(c, R.vr_x, 4, R.x0, 4));
@@ -87,18 +94,25 @@ static int walk(fmi3Instance c, long n) {
     R.do_steps = 0;
     R.fell = 0;
     while (count < n) {
+        want = (fmi3Int32)(n - count < R.rows ? n - count : R.rows);
+        if (want != per) {
+            CHECK(F.SetInt32(c, &R.vr_per_return, 1, &want, 1));
+            per = want;
+        }
         CHECK(F.DoStep(c, t, R.horizon, fmi3True, &event, &terminate, &early, &t_last));
         R.do_steps++;
         t = (early || terminate) ? t_last : t + R.horizon;
-        newc = count;   /* an early return that goes on is a heel strike; a fall may follow one */
-        if (early && !terminate) newc = count + 1;
-        else if (terminate) CHECK(F.GetInt32(c, &R.vr_count, 1, &newc, 1));
-        if (newc > count) {
-            CHECK(F.GetFloat64(c, R.vr_rec, R.n_rec, rec, R.n_rec));
+        CHECK(F.GetInt32(c, &R.vr_filled, 1, &filled, 1));
+        if (filled > 0) {
+            CHECK(F.GetFloat64(c, &R.vr_strikes, 1, rec, (size_t)R.rows * R.n_rec));
             if (count == 0) memcpy(R.first, rec, sizeof(double) * R.n_rec);
-            count = newc;
+            count += filled;
         }
         if (terminate) { R.fell = 1; break; }
+    }
+    if (!R.fell && per != 1) {
+        want = 1;
+        CHECK(F.SetInt32(c, &R.vr_per_return, 1, &want, 1));
     }
     R.steps = count;
     return 0;
@@ -123,9 +137,15 @@ int main(int argc, char **argv) {
     if (list(argv[11], R.x0, 4) != 4) return 1;
     R.vr_count = (fmi3ValueReference)atol(argv[12]);
     long vr_rhs = atol(argv[13]);
-    R.n_rec = list(argv[14], v, MAX_REC);
-    if (R.n_rec < 1) { fprintf(stderr, "bench_loop3: bad vr_rec\n"); return 1; }
-    for (int i = 0; i < R.n_rec; i++) R.vr_rec[i] = (fmi3ValueReference)v[i];
+    if (list(argv[14], v, 5) != 5 || v[3] < 1 || v[4] < 1 || v[4] > MAX_REC || v[3] * v[4] > MAX_VALUES) {
+        fprintf(stderr, "bench_loop3: bad vr_strikes,vr_filled,vr_per_return,rows,cols\n");
+        return 1;
+    }
+    R.vr_strikes = (fmi3ValueReference)v[0];
+    R.vr_filled = (fmi3ValueReference)v[1];
+    R.vr_per_return = (fmi3ValueReference)v[2];
+    R.rows = (int)v[3];
+    R.n_rec = (int)v[4];
 
     void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
     if (!lib) { fprintf(stderr, "bench_loop3: %s\n", dlerror()); return 2; }
@@ -133,12 +153,13 @@ int main(int argc, char **argv) {
     fmi3FreeInstanceTYPE *free_instance = (fmi3FreeInstanceTYPE *)dlsym(lib, "fmi3FreeInstance");
     *(void **)&F.Reset = dlsym(lib, "fmi3Reset");
     *(void **)&F.SetFloat64 = dlsym(lib, "fmi3SetFloat64");
+    *(void **)&F.SetInt32 = dlsym(lib, "fmi3SetInt32");
     *(void **)&F.GetFloat64 = dlsym(lib, "fmi3GetFloat64");
     *(void **)&F.GetInt32 = dlsym(lib, "fmi3GetInt32");
     *(void **)&F.EnterInit = dlsym(lib, "fmi3EnterInitializationMode");
     *(void **)&F.ExitInit = dlsym(lib, "fmi3ExitInitializationMode");
     *(void **)&F.DoStep = dlsym(lib, "fmi3DoStep");
-    if (!instantiate || !free_instance || !F.Reset || !F.SetFloat64 || !F.GetFloat64 || !F.GetInt32 ||
+    if (!instantiate || !free_instance || !F.Reset || !F.SetFloat64 || !F.SetInt32 || !F.GetFloat64 || !F.GetInt32 ||
         !F.EnterInit || !F.ExitInit || !F.DoStep) {
         fprintf(stderr, "bench_loop3: %s lacks an FMI 3 function\n", argv[1]);
         return 2;

@@ -88,6 +88,14 @@ def make_record(values: Sequence[float]) -> dict:
     return rec
 
 
+def make_records(rows: np.ndarray) -> list[dict]:
+    """The records of rows of RECORD_VARIABLES values (as make_record each; by columns, which
+    makes the dicts in a third less time than row by row)."""
+    n = len(STEP_FIELDS)
+    cols = rows.T.tolist()
+    return [dict(zip(STEP_FIELDS, v), state_plus=p) for v, p in zip(zip(*cols[:n]), zip(*cols[n:]))]
+
+
 def json_record(rec: Mapping) -> dict:
     """A record as plain JSON-able values (state_plus as a list)."""
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in rec.items()}
@@ -131,7 +139,7 @@ class BulkRecords:
             return []
         if n > self.rows or self._read() > WARNING:
             raise FMUError(f"{self.label}: could not read the {n} heel-strike records of the last step")
-        return [make_record(r) for r in self.array[:n].tolist()]
+        return make_records(self.array[:n])
 
 
 class Simulator:
@@ -140,7 +148,9 @@ class Simulator:
     `run` walks a whole run; the stepping API walks one heel strike at a time:
     `start(...)`, then `step_to_strike()` (the next heel strike's record, None when the run
     ended: `fell`, `reason`), `set_inputs(...)` between steps, `advance(h)` for a fixed time,
-    `record()` and `step_count`.
+    `record()` and `step_count`. `bulk` is the FMU's heel-strike records in bulk (an FMI 3
+    FMU's strike_records, BulkRecords; None without them): `run` reads them so when it needs
+    no per-strike action (no schedule, stop or series).
     """
 
     def __init__(self, fmu_path: str | Path | None = None, logging: bool = False,
@@ -168,7 +178,7 @@ class Simulator:
         self._count_values = self.inst.values(["step_count"])
         self._series_names = [n for n in SERIES if self.inst.kind(n) == REAL]
         self._series_values = self.inst.values(self._series_names)
-        self._bulk = BulkRecords(self.inst) if self.inst.early_return and "strike_records" in self.inst.var else None
+        self.bulk = BulkRecords(self.inst) if self.inst.early_return and "strike_records" in self.inst.var else None
         self._saved = None
         self.time, self.fell, self.reason, self._count, self._held = 0.0, False, None, 0, {}
 
@@ -222,8 +232,8 @@ class Simulator:
         if not self._fresh:
             self._free_saved()
             self.inst.reset()
-            if self._bulk is not None:
-                self._bulk.reset()
+            if self.bulk is not None:
+                self.bulk.reset()
         self._fresh = False
         self.messages.clear()
         self._held = {**{n: float(load()[n].start) for n in INPUTS}, **dict(zip(TORQUES, u_ext)), **others}
@@ -401,7 +411,7 @@ class Simulator:
         with _gc_off():
             if series_dt:
                 run.series = self._series_run(run, n_max, t_end, series_dt, stop)
-            elif schedule is None and stop is None and self._bulk is not None:
+            elif schedule is None and stop is None and self.bulk is not None:
                 self._strikes_bulk(run, n_max, t_end)
             else:
                 strike = self._strike_early if self.inst.early_return else self._strike_halving
@@ -424,7 +434,7 @@ class Simulator:
         """Heel strikes in bulk: each fmi3DoStep goes through up to `rows` of them (no more
         than the run still needs) and their records are read in one call. The same solver
         path as `_strike_early`: the strikes' times and records are the same, bit for bit."""
-        inst, bulk = self.inst, self._bulk
+        inst, bulk = self.inst, self.bulk
         t_stop = math.inf if t_end is None else t_end
         while len(run.steps) < n_max and not self.fell and self.time < t_stop - 1e-12:
             bulk.per_return(int(min(bulk.rows, n_max - len(run.steps))))

@@ -1,8 +1,8 @@
 """The FMI 3 step rows: the Simulator on the FMI 3.0 FMU against the same calls in C.
 
-  fmpy-sim-3   Simulator.run_steps on the FMI 3.0 build of the same sources (early return at
-               each heel strike: one fmi3DoStep and one record read per strike, no FMU state
-               saved), time.process_time
+  fmpy-sim-3   Simulator.run_steps on the FMI 3.0 build of the same sources (heel strikes in
+               bulk: each fmi3DoStep goes through up to 64 of them and their records are read
+               in one fmi3GetFloat64 of strike_records; no FMU state saved), time.process_time
   c-loop-3     those calls in C (fmu_build/bench_loop3.c) on the same binary, CPU clock
 
 Their repeats are interleaved (one of each per round, the order alternating), so the Python
@@ -23,6 +23,7 @@ from pvpdw_cosim.bench import native
 from pvpdw_cosim.bench.core import TOL, Context, Row, cpu_time, median, not_available
 from pvpdw_cosim.cache import cache_dir, stamp, stamped
 from pvpdw_cosim.errors import BuildError
+from pvpdw_cosim.fmu.description import STRIKE_VARIABLES
 from pvpdw_cosim.params import STATES, default_state
 from pvpdw_cosim.records import replacing
 from pvpdw_cosim.simulate import FMI3_HORIZON, STEP_FIELDS, Simulator
@@ -58,12 +59,15 @@ def driver3() -> Path:
 def run_loop3(exe: Path, sim: Simulator, steps: int, repeats: int, warmup: int, tol: float) -> dict:
     """Run the FMI 3 C loop on `sim`'s binary: its JSON (CPU seconds per run in "cpu", RHS
     evaluations of the last run in "n_rhs", its first record in "first"), the command in "argv"."""
-    vrs, _, _ = native.record_layout(sim)
-    j = ",".join
+    bulk, j = sim.bulk, ",".join
+    if bulk is None:
+        raise BuildError(f"{sim.path} has no strike_records (an FMU built before them); rebuild it")
     argv = [str(exe), str(native.library(sim)), sim.md.guid, str(steps), str(repeats), str(warmup),
-            repr(float(tol)), repr(FMI3_HORIZON), str(sim.vr["tol"]), j(str(sim.vr[n]) for n in ("u1_ext", "u2_ext")),
+            repr(float(tol)), repr(FMI3_HORIZON * bulk.rows), str(sim.vr["tol"]),
+            j(str(sim.vr[n]) for n in ("u1_ext", "u2_ext")),
             j(str(sim.vr[s]) for s in STATES), j(repr(x) for x in default_state()), str(sim.vr["step_count"]),
-            str(sim.vr.get("rhs_evaluations", -1)), j(map(str, vrs))]
+            str(sim.vr.get("rhs_evaluations", -1)),
+            j(str(x) for x in (*(sim.vr[n] for n in STRIKE_VARIABLES), bulk.rows, bulk.array.shape[1]))]
     out = native.run_json(argv, "the FMI 3 C loop")
     if out["fell"] or out["steps"] != steps:
         raise RuntimeError(f"the FMI 3 C loop's Table I run fell after {out['steps']} steps")
@@ -117,7 +121,7 @@ def fmpy_sim_3(ctx: Context) -> Row:
                               "rounds": [a / b - 1 for a, b in zip(m["sim"], m["c"])]}
     how = "interleaved with c-loop-3" if m["interleaved"] else "alone"
     return Row(*SIM3, median(m["sim"]), "step", n_rhs=m.get("n_rhs"), repeats=m["sim"], extra=extra,
-               note=f"{n} steps/repeat, {_spread(m['sim'])} ({how}); early return at each heel strike")
+               note=f"{n} steps/repeat, {_spread(m['sim'])} ({how}); heel strikes in bulk (strike_records)")
 
 
 def c_loop_3(ctx: Context) -> Row:
