@@ -66,14 +66,27 @@ SERIES = ("theta1", "theta2", "dtheta1", "dtheta2", "work", "abs_work", "theta3"
 
 @dataclass
 class Run:
-    """The result of one run: per-step records, how it ended, optional time series."""
+    """The result of one run: per-step records (`steps`), how it ended, optional time series.
+    Records read in bulk are kept as their rows and made dicts when `steps` is first read."""
 
-    steps: list[dict] = field(default_factory=list)
     fell: bool = False
     reason: str | None = None
     end_time: float = 0.0
     state: tuple[float, ...] = ()
     series: dict[str, np.ndarray] | None = None
+    _steps: list[dict] = field(default_factory=list, repr=False)
+    _rows: list[np.ndarray] = field(default_factory=list, repr=False)   # bulk rows not yet dicts
+
+    @property
+    def steps(self) -> list[dict]:
+        if self._rows:
+            rows, self._rows = self._rows, []
+            self._steps += make_records(np.concatenate(rows))
+        return self._steps
+
+    @steps.setter
+    def steps(self, records: list[dict]) -> None:
+        self._steps, self._rows = list(records), []
 
     def column(self, key: str) -> np.ndarray:
         return np.array([s[key] for s in self.steps])
@@ -132,14 +145,14 @@ class BulkRecords:
             if self._per_return.write() > WARNING:
                 raise FMUError(f"{self.label}: the FMU refused strikes_per_return = {k}")
 
-    def records(self) -> list[dict]:
-        """The records of the heel strikes of the last fmi3DoStep."""
+    def rows_read(self) -> np.ndarray:
+        """The records of the heel strikes of the last fmi3DoStep, one row each (a copy)."""
         n = self._filled.values()[0]
         if n == 0:
-            return []
+            return self.array[:0].copy()
         if n > self.rows or self._read() > WARNING:
             raise FMUError(f"{self.label}: could not read the {n} heel-strike records of the last step")
-        return make_records(self.array[:n])
+        return self.array[:n].copy()
 
 
 class Simulator:
@@ -432,17 +445,21 @@ class Simulator:
 
     def _strikes_bulk(self, run: Run, n_max: float, t_end: float | None) -> None:
         """Heel strikes in bulk: each fmi3DoStep goes through up to `rows` of them (no more
-        than the run still needs) and their records are read in one call. The same solver
-        path as `_strike_early`: the strikes' times and records are the same, bit for bit."""
+        than the run still needs) and their records are read in one call, kept as rows. The
+        same solver path as `_strike_early`: the strikes' times and records are the same, bit
+        for bit."""
         inst, bulk = self.inst, self.bulk
         t_stop = math.inf if t_end is None else t_end
-        while len(run.steps) < n_max and not self.fell and self.time < t_stop - 1e-12:
-            bulk.per_return(int(min(bulk.rows, n_max - len(run.steps))))
+        done = 0
+        while done < n_max and not self.fell and self.time < t_stop - 1e-12:
+            bulk.per_return(int(min(bulk.rows, n_max - done)))
             ended, self.time = inst.do_step(self.time, min(t_stop - self.time, FMI3_HORIZON * bulk.rows))
-            run.steps += bulk.records()
+            rows = bulk.rows_read()
+            run._rows.append(rows)   # (made dicts when run.steps is read)
+            done += len(rows)
             if ended:
                 self._end()
-        self._count = len(run.steps)
+        self._count = done
         if not self.fell:   # the stepping API returns at each heel strike
             bulk.per_return(1)
 
