@@ -2,7 +2,9 @@
 
   fmpy-sim-3   Simulator.run_steps on the FMI 3.0 build of the same sources (heel strikes in
                bulk: each fmi3DoStep goes through up to 64 of them and their records are read
-               in one fmi3GetFloat64 of strike_records; no FMU state saved), time.process_time
+               in one fmi3GetFloat64 of strike_records, kept as rows: the records become
+               dicts when Run.steps is first read, after the clock; no FMU state saved),
+               time.process_time
   c-loop-3     those calls in C (fmu_build/bench_loop3.c) on the same binary, CPU clock
 
 Their repeats are interleaved (one of each per round, the order alternating), so the Python
@@ -121,7 +123,8 @@ def fmpy_sim_3(ctx: Context) -> Row:
                               "rounds": [a / b - 1 for a, b in zip(m["sim"], m["c"])]}
     how = "interleaved with c-loop-3" if m["interleaved"] else "alone"
     return Row(*SIM3, median(m["sim"]), "step", n_rhs=m.get("n_rhs"), repeats=m["sim"], extra=extra,
-               note=f"{n} steps/repeat, {_spread(m['sim'])} ({how}); heel strikes in bulk (strike_records)")
+               note=f"{n} steps/repeat, {_spread(m['sim'])} ({how}); heel strikes in bulk (strike_records), "
+                    "records kept as rows (dicts on first read of Run.steps, not timed)")
 
 
 def c_loop_3(ctx: Context) -> Row:
