@@ -9,7 +9,8 @@
  * impact is applied inside the step. A fall ends the run: terminateSimulation (status fmi3OK).
  * Heel-strike records in bulk: the Float64 array output strike_records [STRIKE_K][STRIKE_NREC]
  * holds the record of each heel strike of the last fmi3DoStep (row j: its j-th strike, in the
- * columns of STRIKE_COLUMN_VR), strike_records_filled counts them (cleared at each fmi3DoStep).
+ * columns of STRIKE_COLUMN_VR), strike_records_filled counts them (cleared at each fmi3DoStep;
+ * in model exchange it counts from initialization).
  * The tunable Int32 parameter strikes_per_return (1 .. STRIKE_K, start 1) is how many heel
  * strikes an fmi3DoStep with early return (and without event mode) goes through before it
  * returns early: 1 is a return at each strike; STRIKE_K lets one call span that many, and the

@@ -81,7 +81,8 @@ class Run:
     def steps(self) -> list[dict]:
         if self._rows:
             rows, self._rows = self._rows, []
-            self._steps += make_records(np.concatenate(rows))
+            with _gc_off():   # many small dicts, no cycles: the collector's passes were 15 % more instructions
+                self._steps += make_records(np.concatenate(rows))
         return self._steps
 
     @steps.setter

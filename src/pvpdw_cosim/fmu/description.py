@@ -178,7 +178,8 @@ def _strike_variables(mv: ET.Element, extra: dict[str, int]) -> list[str]:
     ET.SubElement(rec, "Dimension", start=str(len(STRIKE_COLUMNS)))
     ET.SubElement(mv, "Int32", name="strike_records_filled", valueReference=vr["strike_records_filled"],
                   causality="output", variability="discrete", initial="calculated",
-                  description="heel strikes recorded in strike_records since the last fmi3DoStep began")
+                  description="heel strikes recorded in strike_records since the last fmi3DoStep began "
+                              "(model exchange: since initialization)")
     ET.SubElement(mv, "Int32", name="strikes_per_return", valueReference=vr["strikes_per_return"],
                   causality="parameter", variability="tunable", start="1", min="1", max=str(STRIKE_ROWS),
                   description="with early return (without event mode): the heel strikes an fmi3DoStep "
