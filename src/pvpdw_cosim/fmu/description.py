@@ -22,6 +22,16 @@ UNITS: dict[str, dict[str, int]] = {
     "N.s": {"kg": 1, "m": 1, "s": -1}, "1": {}, "rad/J": {"rad": 1, "kg": -1, "m": -2, "s": 2},
 }
 
+# the quantity of each unit: FMI 3.0 gives a Float64 its unit through a Float64Type of this
+# name (declaredType), not a `unit` attribute, as the Modelica Reference-FMUs do, so that strict
+# importers (fmi-sim's fmi-schema 0.8.0, docs/fmu.md) load the FMU
+QUANTITIES: dict[str, str] = {
+    "kg": "Mass", "m": "Length", "s": "Time", "rad": "Angle", "rad/s": "AngularVelocity",
+    "rad/s2": "AngularAcceleration", "m/s": "Velocity", "m/s2": "Acceleration",
+    "kg.m2": "MomentOfInertia", "N.m": "Torque", "J": "Energy", "W": "Power", "N.s": "Impulse",
+    "1": "Dimensionless", "rad/J": "AnglePerEnergy",
+}
+
 LOG_CATEGORIES = BIPED.log_categories
 
 
@@ -154,7 +164,24 @@ def _variable3(v: Variable, vr_of: dict[str, int]) -> ET.Element:
              "causality": v.causality, "variability": v.variability}
     if v.initial:
         attrs["initial"] = v.initial
-    return ET.Element(FMI3_TYPES[v.type], {**attrs, **_value_attributes(v, vr_of)})
+    values = _value_attributes(v, vr_of)
+    if "unit" in values:
+        attrs["declaredType"] = QUANTITIES[values.pop("unit")]
+    return ET.Element(FMI3_TYPES[v.type], {**attrs, **values})
+
+
+def _units3(root: ET.Element, used: set[str]) -> None:
+    """UnitDefinitions and one Float64Type per unit in `used` (named after its quantity)."""
+    units = ET.SubElement(root, "UnitDefinitions")
+    types = []
+    for u in sorted(used):
+        if u not in UNITS or u not in QUANTITIES:
+            raise ValueError(f"unit {u!r} of the variable table has no BaseUnit definition or quantity")
+        ET.SubElement(ET.SubElement(units, "Unit", name=u), "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
+        types.append({"name": QUANTITIES[u], "quantity": QUANTITIES[u], "unit": u})
+    defs = ET.SubElement(root, "TypeDefinitions")
+    for t in sorted(types, key=lambda t: t["name"]):
+        ET.SubElement(defs, "Float64Type", t)
 
 
 def model_description3(table: Table, guid: str, jacobian_sparsity: ca.Function,
@@ -183,18 +210,15 @@ def model_description3(table: Table, guid: str, jacobian_sparsity: ca.Function,
         "mightReturnEarlyFromDoStep": flag[model.fmi3_event_mode],
         "canReturnEarlyAfterIntermediateUpdate": "false",
         "providesIntermediateUpdate": "false", "maxOutputDerivativeOrder": "0"})
-    units = ET.SubElement(root, "UnitDefinitions")
-    for u in sorted({v.unit for v in table.variables if v.unit} | {"s"}):
-        if u not in UNITS:
-            raise ValueError(f"unit {u!r} of the variable table has no BaseUnit definition")
-        ET.SubElement(ET.SubElement(units, "Unit", name=u), "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
+    _units3(root, {v.unit for v in table.variables if v.unit} | {"s"})
     cats = ET.SubElement(root, "LogCategories")
     for name, desc in model.log_categories.items():
         ET.SubElement(cats, "Category", name=name, description=desc)
     ET.SubElement(root, "DefaultExperiment", model.default_experiment)
     mv = ET.SubElement(root, "ModelVariables")
     ET.SubElement(mv, "Float64", name="time", valueReference=str(extra["time"]), causality="independent",
-                  variability="continuous", unit="s", description="simulation time")
+                  variability="continuous", declaredType=QUANTITIES["s"],
+                  description="simulation time")
     for v in sorted(table.variables, key=lambda v: v.value_reference):
         mv.append(_variable3(v, vr_of))
     for n in model.indicators:
