@@ -34,3 +34,20 @@ def test_model_description_is_schema_valid(name, version):
     xml = zipfile.ZipFile(fmu).read("modelDescription.xml")
     assert etree.fromstring(xml).get("fmiVersion") == f"{version}.0"
     assert _problems(xml, version) == []
+
+
+@pytest.mark.parametrize("name", ["biped", "pvpdw_law", "stepcontrol"])
+def test_fmi3_units_come_from_declared_types(name):
+    """FMI 3.0: no Float64 carries a `unit` (fmi-sim refuses it); each declaredType is a
+    Float64Type whose unit is defined, and it is the unit the variable table gives."""
+    model = MODELS[name]
+    root = etree.fromstring(zipfile.ZipFile(ensure_fmu(model, fmi_version=3)).read("modelDescription.xml"))
+    defined = {u.get("name") for u in root.findall("UnitDefinitions/Unit")}
+    types = {t.get("name"): t.get("unit") for t in root.findall("TypeDefinitions/Float64Type")}
+    assert len(types) == len(root.findall("TypeDefinitions/Float64Type"))   # names unique
+    assert set(types.values()) <= defined
+    floats = root.findall("ModelVariables/Float64")
+    assert floats and all(f.get("unit") is None for f in floats)
+    unit_of = {f.get("name"): types[f.get("declaredType")] for f in floats if f.get("declaredType")}
+    want = {v.name: v.unit for v in model.table.variables if v.type == "Real" and v.unit}
+    assert unit_of == {**want, "time": "s"}
