@@ -1,4 +1,4 @@
-"""Every FMU's modelDescription.xml (the biped and the controllers, FMI 2.0 and 3.0) against
+"""Every FMU's modelDescription.xml (the biped and every controller, FMI 2.0 and 3.0) against
 the standard's XML schema that fmpy ships (fmpy/schema/fmi2, fmpy/schema/fmi3), checked here
 directly so that a schema error is reported as such, with the line and the element, before
 an importer with a strict parser (fmi-sim's fmi-schema, see docs/fmu.md) refuses the FMU."""
@@ -28,7 +28,7 @@ def _problems(xml: bytes, version: int) -> list[str]:
 
 
 @pytest.mark.parametrize("version", [2, 3])
-@pytest.mark.parametrize("name", ["biped", "pvpdw_law", "stepcontrol"])
+@pytest.mark.parametrize("name", sorted(MODELS))
 def test_model_description_is_schema_valid(name, version):
     fmu = ensure_fmu(MODELS[name], fmi_version=version)
     xml = zipfile.ZipFile(fmu).read("modelDescription.xml")
@@ -36,7 +36,7 @@ def test_model_description_is_schema_valid(name, version):
     assert _problems(xml, version) == []
 
 
-@pytest.mark.parametrize("name", ["biped", "pvpdw_law", "stepcontrol"])
+@pytest.mark.parametrize("name", sorted(MODELS))
 def test_fmi3_units_come_from_declared_types(name):
     """FMI 3.0: no Float64 carries a `unit` (fmi-sim refuses it); each declaredType is a
     Float64Type whose unit is defined, and it is the unit the variable table gives."""
