@@ -39,9 +39,11 @@ def test_model_description_is_schema_valid(name, version):
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_fmi3_units_come_from_declared_types(name):
     """FMI 3.0: no Float64 carries a `unit` (fmi-sim refuses it); each declaredType is a
-    Float64Type whose unit is defined, and it is the unit the variable table gives."""
+    Float64Type whose unit is defined, and it is the unit the variable table gives; fmpy
+    resolves the same units."""
     model = MODELS[name]
-    root = etree.fromstring(zipfile.ZipFile(ensure_fmu(model, fmi_version=3)).read("modelDescription.xml"))
+    fmu = ensure_fmu(model, fmi_version=3)
+    root = etree.fromstring(zipfile.ZipFile(fmu).read("modelDescription.xml"))
     defined = {u.get("name") for u in root.findall("UnitDefinitions/Unit")}
     types = {t.get("name"): t.get("unit") for t in root.findall("TypeDefinitions/Float64Type")}
     assert len(types) == len(root.findall("TypeDefinitions/Float64Type"))   # names unique
@@ -51,3 +53,5 @@ def test_fmi3_units_come_from_declared_types(name):
     unit_of = {f.get("name"): types[f.get("declaredType")] for f in floats if f.get("declaredType")}
     want = {v.name: v.unit for v in model.table.variables if v.type == "Real" and v.unit}
     assert unit_of == {**want, "time": "s"}
+    md = fmpy.read_model_description(str(fmu), validate=True)
+    assert {v.name: v.declaredType.unit for v in md.modelVariables if v.declaredType} == unit_of
