@@ -67,16 +67,17 @@ def test_declaration_is_valid_fmi3(fmu3):
     with zipfile.ZipFile(fmu3) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
     rec = root.find("ModelVariables/Float64[@name='strike_records']")
-    assert (rec.get("causality"), rec.get("variability")) == ("output", "discrete")
+    # local, not output: an importer reading each output as one value never meets the array
+    assert (rec.get("causality"), rec.get("variability")) == ("local", "discrete")
     assert [d.get("start") for d in rec.findall("Dimension")] == [str(STRIKE_ROWS), str(len(RECORD_VARIABLES))]
     assert rec.get("description").endswith("columns " + " ".join(RECORD_VARIABLES))
     filled = root.find("ModelVariables/Int32[@name='strike_records_filled']")
     per = root.find("ModelVariables/Int32[@name='strikes_per_return']")
-    assert filled.get("causality") == "output"
+    assert filled.get("causality") == "local"
     assert (per.get("causality"), per.get("variability"), per.get("start")) == ("parameter", "tunable", "1")
     for v in (rec, filled):
         for tag in ("Output", "InitialUnknown"):
-            assert root.find(f"ModelStructure/{tag}[@valueReference='{v.get('valueReference')}']") is not None
+            assert root.find(f"ModelStructure/{tag}[@valueReference='{v.get('valueReference')}']") is None
 
 
 def test_count_resets_and_the_rows_are_the_strikes(fmu3, sim3):
@@ -121,7 +122,8 @@ def test_count_resets_and_the_rows_are_the_strikes(fmu3, sim3):
 
 @pytest.mark.parametrize("kind", ["CoSimulation", "ModelExchange"])
 def test_fmpy_simulate_fmu_runs_it_with_the_array(fmu3, sim3, kind):
-    r = fmpy.simulate_fmu(str(fmu3), stop_time=4.0, output_interval=0.1, fmi_type=kind)
+    r = fmpy.simulate_fmu(str(fmu3), stop_time=4.0, output_interval=0.1, fmi_type=kind,   # (locals: named)
+                          output=["strike_records", "strike_records_filled", "step_count", *RECORD_VARIABLES])
     strikes = sim3.run(t_end=4.0).steps
     assert r["strike_records"].shape[1:] == (STRIKE_ROWS, len(RECORD_VARIABLES))
     assert r["step_count"][-1] == len(strikes) >= 2

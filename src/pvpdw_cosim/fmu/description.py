@@ -178,23 +178,26 @@ def fmi3_extra_references(table: Table, model: FMUModel = BIPED) -> dict[str, in
 
 def _strike_variables(mv: ET.Element, extra: dict[str, int]) -> list[str]:
     """Declare the bulk heel-strike records (see STRIKE_ROWS) in ModelVariables `mv`; the
-    value references of its outputs."""
+    value references it adds to the outputs: none. The records are local variables (read by
+    value reference, as every variable may be), not outputs, so an importer that reads each
+    output as one value (fmi-sim 0.7 does: it asks for 1 value of the 64 x 17 array, which the
+    FMU must refuse) never meets them; the scalar outputs carry every strike as before."""
     vr = {n: str(extra[n]) for n in STRIKE_VARIABLES}
     rec = ET.SubElement(mv, "Float64", name="strike_records", valueReference=vr["strike_records"],
-                        causality="output", variability="discrete", initial="calculated",
+                        causality="local", variability="discrete", initial="calculated",
                         description="the records of the heel strikes of the last fmi3DoStep, one row per "
                                     "strike (row j % rows: its j-th), columns " + " ".join(STRIKE_COLUMNS))
     ET.SubElement(rec, "Dimension", start=str(STRIKE_ROWS))
     ET.SubElement(rec, "Dimension", start=str(len(STRIKE_COLUMNS)))
     ET.SubElement(mv, "Int32", name="strike_records_filled", valueReference=vr["strike_records_filled"],
-                  causality="output", variability="discrete", initial="calculated",
+                  causality="local", variability="discrete", initial="calculated",
                   description="heel strikes recorded in strike_records since the last fmi3DoStep began "
                               "(model exchange: since initialization)")
     ET.SubElement(mv, "Int32", name="strikes_per_return", valueReference=vr["strikes_per_return"],
                   causality="parameter", variability="tunable", start="1", min="1", max=str(STRIKE_ROWS),
                   description="with early return (without event mode): the heel strikes an fmi3DoStep "
                               "goes through before it returns early (1: at each)")
-    return [vr["strike_records"], vr["strike_records_filled"]]
+    return []
 
 
 def _variable3(v: Variable, vr_of: dict[str, int]) -> ET.Element:
