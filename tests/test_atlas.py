@@ -242,8 +242,9 @@ def test_a_second_writer_is_busy(early, fmu_path):
 
 
 def test_resume_after_kill_9_gives_the_same_store(tmp_path, fmu_path):
-    """A map killed (SIGKILL) after some rows; --resume completes it into the store an
-    uninterrupted run makes, bit for bit."""
+    """A map killed (SIGKILL) after two rows (held there by tests/row_gate.py, so the kill is
+    mid-map however it is scheduled); --resume completes it into the store an uninterrupted
+    run makes, bit for bit."""
     grids = ["l_T=0.1:0.4:7", "R=0.24:0.36:8"]
     grid = parse_grid(grids)
     start = origin_state(grid, fmu_path)["state"]
@@ -251,10 +252,10 @@ def test_resume_after_kill_9_gives_the_same_store(tmp_path, fmu_path):
         "--start=" + ",".join(repr(v) for v in start), "--serial", "--quiet", "--fixed-transient"]
     killed = tmp_path / "killed"
     env = os.environ | {"PVPDW_CACHE": str(Path(fmu_path).parent.parent)}
-    proc = subprocess.Popen([sys.executable, "-m", "pvpdw_cosim.cli", "atlas", *args, "--out", str(killed)],
+    proc = subprocess.Popen([sys.executable, str(GATE), "2", "atlas", *args, "--out", str(killed)],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 300
         while time.monotonic() < deadline and proc.poll() is None:
             if _done(killed) >= 2:
                 break
@@ -265,7 +266,7 @@ def test_resume_after_kill_9_gives_the_same_store(tmp_path, fmu_path):
         if proc.poll() is None:
             proc.kill()
     rows_at_kill = _done(killed)
-    assert 2 <= rows_at_kill < grid.n_rows, (rows_at_kill, proc.stderr.read().decode()[-500:])
+    assert rows_at_kill == 2, (rows_at_kill, proc.stderr.read().decode()[-500:])   # held there
     assert main(["atlas", *args, "--out", str(killed), "--resume"]) == 0
     assert main(["atlas", *args, "--out", str(tmp_path / "whole")]) == 0
     assert not _same(load(killed), load(tmp_path / "whole"))
@@ -285,14 +286,16 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 DASK = {"scheduler": "distributed.cli.dask_scheduler", "worker": "distributed.cli.dask_worker"}
+GATE = Path(__file__).with_name("row_gate.py")
 
 
 @contextlib.contextmanager
-def real_cluster(tmp: Path, workers: int):
+def real_cluster(tmp: Path, workers: int, gated: bool = False):
     """A real Dask cluster on localhost: `dask scheduler` and `workers` `dask worker`
     processes (one thread each, no nanny, so a killed worker stays dead; as the modules, so
     no `dask` script on PATH is needed). The workers' PVPDW_CACHE is an empty folder: they get
-    the FMU from the client, not from a file."""
+    the FMU from the client, not from a file. `gated`: each worker holds a map's second row
+    until SIGUSR1 (tests/row_gate.py), for tests that kill something mid-map."""
     cache = tmp / "worker-cache"
     cache.mkdir()
     env = os.environ | {"PVPDW_CACHE": str(cache)}
@@ -313,7 +316,8 @@ def real_cluster(tmp: Path, workers: int):
         for i in range(workers):
             procs.append(subprocess.Popen(
                 [sys.executable, "-m", DASK["worker"], address, "--nthreads", "1", "--no-nanny",
-                 "--no-dashboard", "--local-directory", str(tmp / f"w{i}"), "--name", f"w{i}"],
+                 "--no-dashboard", "--local-directory", str(tmp / f"w{i}"), "--name", f"w{i}",
+                 *(["--preload", str(GATE)] if gated else [])],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=tmp))
         with Client(address, timeout="30s") as client:
             client.wait_for_workers(workers, timeout=60)
@@ -369,13 +373,12 @@ def test_a_3d_map_on_the_cluster_holds_the_2d_map_as_its_first_slice(tmp_path, e
     assert main(["atlas-plot", str(out), "--at", "phi=0.014", "--out", str(tmp_path / "p.png")]) == 0
 
 
-def test_a_worker_killed_mid_map_loses_nothing(tmp_path, cluster, fmu_path):
-    """kill -9 of one of the two workers after the first rows: Dask reruns its tasks on the
-    other, and the map equals the serial one."""
+def test_a_worker_killed_mid_map_loses_nothing(tmp_path, fmu_path):
+    """kill -9 of one of the two workers once the first row is in (both hold their next row,
+    tests/row_gate.py): Dask reruns its tasks on the other, and the map equals the serial one."""
     grids = ["l_T=0.1:0.4:7", "R=0.24:0.36:8"]
-    settings = Settings(early=False)   # slower rows: a window to kill the worker in
-    _, serial_out, _ = _map(tmp_path, "serial", grids, settings, fmu_path=fmu_path)
-    grid = parse_grid(grids, settings=settings)
+    _, serial_out, _ = _map(tmp_path, "serial", grids, fmu_path=fmu_path)
+    grid = parse_grid(grids)
     out = tmp_path / "killed"
     errors: list[BaseException] = []
 
@@ -386,20 +389,22 @@ def test_a_worker_killed_mid_map_loses_nothing(tmp_path, cluster, fmu_path):
         except BaseException as e:  # noqa: BLE001 (reported below)
             errors.append(e)
 
-    t = threading.Thread(target=run)
-    t.start()
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and t.is_alive():
-        if _done(out) >= 1:
-            break
-        time.sleep(0.01)
-    victim = cluster["workers"][0]
-    victim.send_signal(signal.SIGKILL)
-    victim.wait(10)
-    rows_at_kill = _done(out)
-    t.join(120)
+    with real_cluster(tmp_path, 2, gated=True) as cluster:
+        t = threading.Thread(target=run)
+        t.start()
+        deadline = time.monotonic() + 300   # a bound for the event on a loaded machine
+        while time.monotonic() < deadline and t.is_alive():
+            if _done(out) >= 1:
+                break
+            time.sleep(0.01)
+        rows_at_kill = _done(out)
+        victim, survivor = cluster["workers"]
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(10)
+        survivor.send_signal(signal.SIGUSR1)   # the gate opens: the rest runs on the survivor
+        t.join(120)
     assert not t.is_alive() and not errors, errors
-    assert 1 <= rows_at_kill < grid.n_rows
+    assert 1 <= rows_at_kill <= 2 < grid.n_rows   # a row per worker, then held
     assert not _same(load(serial_out), load(out))
 
 

@@ -278,12 +278,13 @@ def _wait_for(cond, proc, what: str, limit: float = 120) -> None:
 def test_clients_and_workers_killed_on_a_real_cluster(tmp_path, fmu_path):
     """kill -9 of a client mid-map left its FMU plugin on every worker for good; now nothing
     of it stays but the worker's bounded FMU cache. kill -9 of every worker left the client
-    waiting silently; with --if-no-workers stop it says so and stops, the rows kept."""
+    waiting silently; with --if-no-workers stop it says so and stops, the rows kept. Each map
+    is killed into while the worker holds its second row (tests/row_gate.py)."""
     grids = ["l_T=0.1:0.4:7", "R=0.24:0.36:8"]
     args = [sys.executable, "-m", "pvpdw_cosim.cli", "atlas",
             *[a for g in grids for a in ("--grid", g)], ARGS[-1], "--fixed-transient", "--quiet"]
     env = os.environ | {"PVPDW_CACHE": str(Path(fmu_path).parent.parent)}
-    with real_cluster(tmp_path, 1) as c:
+    with real_cluster(tmp_path, 1, gated=True) as c:   # a map's second row waits for SIGUSR1
         from distributed import Client
         first = tmp_path / "first"
         proc = subprocess.Popen([*args, "--out", str(first), "--scheduler", c["address"]], env=env,
@@ -294,6 +295,7 @@ def test_clients_and_workers_killed_on_a_real_cluster(tmp_path, fmu_path):
             proc.wait(30)
         finally:
             proc.kill()
+        c["workers"][0].send_signal(signal.SIGUSR1)   # the dead client's held row may end
 
         def held(dask_worker):
             from pvpdw_cosim.atlas import worker
@@ -316,7 +318,7 @@ def test_clients_and_workers_killed_on_a_real_cluster(tmp_path, fmu_path):
             proc.kill()
         assert proc.returncode == 2 and "Traceback" not in err, err
         assert "no Dask worker is left" in err and "add --resume" in err
-        assert 1 <= _done(second) < 8
+        assert _done(second) == 1   # the gate held the second row
 
 
 # ---------------------------------------------------------------------------- 8. first use

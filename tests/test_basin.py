@@ -121,12 +121,15 @@ def _walk_basin(grids, out, ref, fmu_path, tmp) -> None:
     """The forked child of the kill test: its temporary files (the FMU's unzipped copy) go
     to `tmp`, inside the test's folder, since a process killed with SIGKILL cannot clean up."""
     import tempfile
+
+    from row_gate import hold_after
     tempfile.tempdir = str(tmp)
+    hold_after(2)   # the kill comes mid-map however the processes are scheduled
     run_basin(grids, out, ref=ref, serial=True, progress=False, report=lambda s: None, fmu_path=fmu_path)
 
 
 def test_resume_after_kill_9_gives_the_same_store(tmp_path, maps, refs, fmu_path):
-    """The open loop's map killed (SIGKILL) after some rows; a resume completes it into the
+    """The open loop's map killed (SIGKILL) after two rows; a resume completes it into the
     store the uninterrupted run made, bit for bit. (The map runs in a forked child: it has the
     reference gait and the imports already, as a second `pvpdw basin` would not.)"""
     grids = _grid_through(refs["none"].section)
@@ -145,7 +148,7 @@ def test_resume_after_kill_9_gives_the_same_store(tmp_path, maps, refs, fmu_path
         if child.is_alive():
             child.kill()
     rows_at_kill = _done(killed)
-    assert 2 <= rows_at_kill < 6, rows_at_kill
+    assert rows_at_kill == 2, rows_at_kill   # held there
     run_basin(grids, killed, ref=refs["none"], resume=True, serial=True, progress=False,
               report=lambda s: None, fmu_path=fmu_path)
     a, whole = load(killed), maps["none"][1]

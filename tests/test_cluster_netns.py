@@ -26,6 +26,7 @@ from pvpdw_cosim.atlas.store import CREATED, TIMING, Store, load
 HOSTS = ("client", "sched", "w0", "w1")
 GRID = ["--grid", "l_T=0.1:0.4:7", "--grid", "R=0.26:0.34:4", "--fixed-transient"]
 WAIT = 300.0   # an upper bound for an event on a loaded machine, never a pause
+GATE = str(Path(__file__).with_name("row_gate.py"))   # each worker holds its 2nd row until SIGUSR1
 
 
 def _ip(*args: str, ns: str | None = None) -> None:
@@ -107,7 +108,7 @@ def hosts(tmp_path_factory):
         workers = []
         for w in ("w0", "w1"):
             workers.append(net.popen(w, [*dask, "worker", sched, "--host", net.address(w), "--nthreads", "1",
-                                         "--no-nanny", "--no-dashboard", "--name", w], root / w,
+                                         "--no-nanny", "--no-dashboard", "--name", w, "--preload", GATE], root / w,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
             _wait_for_line(workers[-1], b"Registered to")
         procs += workers
@@ -159,7 +160,9 @@ def test_the_namespaces_reach_each_other_and_nothing_else(hosts):
 
 def test_a_map_on_separate_hosts_survives_a_killed_worker_and_equals_the_serial_map(hosts, tmp_path):
     """The client on its own host maps on the scheduler's two workers; one worker is killed
-    (kill -9) once the first row is in the store. The map completes on the other worker and is
+    (kill -9) once the first row is in the store, while both hold their second row task (the
+    gate preload), so the kill is mid-map however the rows and this process are scheduled.
+    Released, the map completes on the other worker and is
     the serial map to the bit; no worker host built an FMU or wrote outside its own folder."""
     net, root = hosts["net"], hosts["root"]
     serial = tmp_path / "serial"
@@ -179,15 +182,16 @@ def test_a_map_on_separate_hosts_survives_a_killed_worker_and_equals_the_serial_
                 break
             time.sleep(0.01)
         rows_at_kill = _rows_done(out)
-        victim = hosts["workers"][0]
+        victim, survivor = hosts["workers"]
         victim.send_signal(signal.SIGKILL)
         victim.wait(30)
+        survivor.send_signal(signal.SIGUSR1)   # the gate opens: the rest of the map runs there
         stdout, stderr = client.communicate(timeout=WAIT)
     finally:
         _stop(client)
     assert client.returncode == 0, stderr[-2000:]
     n_rows = Store(out, writable=False).verify()[0].size
-    assert 1 <= rows_at_kill < n_rows, f"the worker was killed after {rows_at_kill} of {n_rows} rows"
+    assert 1 <= rows_at_kill <= 2 < n_rows, f"the worker was killed after {rows_at_kill} of {n_rows} rows"
     assert "2 workers" in stdout + stderr or "dask scheduler" in stdout + stderr, stdout + stderr
     assert not _same(load(serial), load(out))
     for w in ("w0", "w1"):
