@@ -79,3 +79,29 @@ def test_the_command_prints_json_and_refuses_a_fall_in_one_line():
                           "--param", "R=0.3", "--steps", "2", "--discard", "5"], capture_output=True, text=True)
     assert bad.returncode == 2
     assert bad.stderr.strip().splitlines()[-1].startswith("pvpdw: error: the walker falls in the transient")
+
+
+def test_ctrl_c_in_a_sweep_keeps_the_values_so_far_and_a_single_value_is_pointed_to_param(
+        tmp_path, monkeypatch, capsys):
+    """Ctrl-C during the second value of `pvpdw lyapunov --grid`: status 130, lyapunov.json
+    written with the first value and `interrupted`; one value in --grid names --param."""
+    import pvpdw_cosim.robustness.lyapunov as lyap
+    from pvpdw_cosim.cli import main
+    calls = []
+    real = lyap.largest_exponent
+
+    def interrupt_second(*args, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kw)
+
+    monkeypatch.setattr(lyap, "largest_exponent", interrupt_second)
+    code = main(["lyapunov", "--preset", "table1-slope", "--grid", "l_T=0.3,0.29,0.28", "--steps", "3",
+                 "--discard", "5", "--align", "2", "--out", str(tmp_path)])
+    assert code == 130 and "pvpdw: interrupted" in capsys.readouterr().err
+    data = json.loads((tmp_path / "lyapunov.json").read_text())
+    assert data["interrupted"] and [p["value"] for p in data["points"]] == [0.3]
+    assert (tmp_path / "lyapunov.png").stat().st_size > 0
+    assert main(["lyapunov", "--grid", "l_T=0.3", "--out", str(tmp_path / "one")]) == 2
+    assert "give --param l_T=V" in capsys.readouterr().err

@@ -64,9 +64,10 @@ def _round(x: float) -> float:
     return round(x, 12) + 0.0
 
 
-def parse_axis(text: str, coordinates: Sequence[str] = ()) -> Axis:
+def parse_axis(text: str, coordinates: Sequence[str] = (), single: str = "fix a single value with --set") -> Axis:
     """'l_T=-0.3:0.5:100' or 'R=0.3,0.35,0.4' -> Axis (checked; InputError otherwise).
-    `coordinates`: the cell kind's coordinates (atlas.cells), mapped instead of parameters."""
+    `coordinates`: the cell kind's coordinates (atlas.cells), mapped instead of parameters;
+    `single`: how the caller's command takes one value instead, said when only one is given."""
     name, sep, spec = str(text).partition("=")
     name, spec = name.strip(), spec.strip()
     if not sep or not name or not spec:
@@ -96,8 +97,7 @@ def parse_axis(text: str, coordinates: Sequence[str] = ()) -> Axis:
     else:
         values = [_number(name, p.strip()) for p in spec.split(",") if p.strip()]
         if len(values) < 2:
-            raise InputError(f"--grid {name}={spec}: a grid needs at least two values "
-                             "(fix a single value with --set)")
+            raise InputError(f"--grid {name}={spec}: a grid needs at least two values ({single})")
     if len(set(values)) != len(values):
         raise InputError(f"--grid {name}={spec}: a value is given twice")
     if len(values) > MAX_VALUES:

@@ -5,6 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
+from pvpdw_cosim.cli import exit_status
 from pvpdw_cosim.cli.args import add_param, apply_preset, count, output_dir, parameters, positive_int, state
 
 
@@ -61,7 +62,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from pvpdw_cosim.atlas.grid import parse_axis
     from pvpdw_cosim.progress import Progress
     from pvpdw_cosim.robustness.lyapunov import sweep_study
-    axis = parse_axis(args.grid)
+    axis = parse_axis(args.grid, single=f"for one value drop --grid and give --param {args.grid.partition('=')[0]}=V")
     out = output_dir(args.out)
     bar = Progress(["lyapunov"], [len(axis.values)], unit="values")
     try:
@@ -72,7 +73,7 @@ def _sweep(args: argparse.Namespace) -> int:
         bar.close()
     if args.json:
         print(json.dumps(result, indent=1))
-        return 0
+        return exit_status(result["interrupted"])
     for pt in result["points"]:
         print(f"{axis.name} = {pt['value']:.6g}: {pt['exponent']:+.5f} per step")
     if result["fell_at"]:
@@ -80,4 +81,4 @@ def _sweep(args: argparse.Namespace) -> int:
     if result["cascade"] and result["cascade"]["ratios"]:
         print("Feigenbaum ratios: " + ", ".join(f"{d:.4f}" for d in result["cascade"]["ratios"]))
     print(f"wrote {result['files']['json']}, {result['files']['figure']}")
-    return 0
+    return exit_status(result["interrupted"])   # after Ctrl-C the values so far are written

@@ -159,24 +159,29 @@ def exponent_sweep(name: str, values: Sequence[float], params: Mapping[str, obje
     """The exponent along `values` of parameter `name`, each value starting where the last
     one ended (as the paper's sweeps carry the state, so the walk stays on the attractor
     through the doublings). The sweep ends at the first value where the walker falls, which
-    is named in the result; `progress(i)` after each value."""
+    is named in the result, or at Ctrl-C (`interrupted`, the values so far kept);
+    `progress(i)` after each value."""
     from pvpdw_cosim.simulate import Simulator
     params = parameters.check(params)
     out: dict = {"param": name, "base": {k: v for k, v in params.items() if k != name}, "steps": steps,
-                 "discard": discard, "align": align, "method": method, "points": [], "fell_at": None}
+                 "discard": discard, "align": align, "method": method, "points": [], "fell_at": None,
+                 "interrupted": False}
     x = state
     with Simulator() as sim:
-        for i, value in enumerate(values):
-            try:
-                r = largest_exponent({**params, name: float(value)}, state=x, steps=steps, discard=discard,
-                                     align=align, method=method, sim=sim)
-            except GaitNotFound as e:
-                out["fell_at"] = {"value": float(value), "why": str(e)}
-                break
-            out["points"].append({"value": float(value), "exponent": r.exponent})
-            x = r.end_state
-            if progress:
-                progress(i + 1)
+        try:
+            for i, value in enumerate(values):
+                try:
+                    r = largest_exponent({**params, name: float(value)}, state=x, steps=steps,
+                                         discard=discard, align=align, method=method, sim=sim)
+                except GaitNotFound as e:
+                    out["fell_at"] = {"value": float(value), "why": str(e)}
+                    break
+                out["points"].append({"value": float(value), "exponent": r.exponent})
+                x = r.end_state
+                if progress:
+                    progress(i + 1)
+        except KeyboardInterrupt:
+            out["interrupted"] = True
     return out
 
 
