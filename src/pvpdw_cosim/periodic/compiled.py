@@ -21,7 +21,9 @@ from pvpdw_cosim.cache import cache_dir
 from pvpdw_cosim.errors import BuildError
 from pvpdw_cosim.records import replacing
 
-CFLAGS = ("-O2", "-shared", "-fPIC")
+# -O1: the 2.9 MB step model compiles in 6.8 s instead of 10.3 s (-O2), and its residual and
+# Jacobian evaluate as fast (gcc 12, measured 2026-12-17: 232 and 228 us a residual call).
+CFLAGS = ("-O1", "-shared", "-fPIC")
 
 
 def compile_with_jacobian(f: ca.Function, compiler: str | None = None) -> ca.Function:
