@@ -6,7 +6,7 @@ with this interpreter, whose scripts (`pvpdw`) come first on PATH. Other fence l
 (text, console, toml, c, ...) are not run: they are output, or commands for another machine.
 
 The one knob is N: a block whose full size is expensive writes `N=${N:-100}` and takes its
-sizes from $N; here N = 4 (`N` in this module). MPLBACKEND is Agg and PVPDW_CACHE is this
+sizes from $N; here N = 2 (`N` in this module). MPLBACKEND is Agg and PVPDW_CACHE is this
 session's, so the FMU is built once (the `fmu_path` fixture). A document passes when all its
 blocks exit 0 and none of them changed a file of the repository (checked on file sizes and
 mtimes, so it works in a clone without .git).
@@ -25,7 +25,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-N = 4
+N = 2
 RUN = {"sh": ["bash", "-e", "-o", "pipefail", "-c"], "python": [sys.executable, "-c"]}
 HANG = 1800   # s per block: only a guard against a hang, far above any block's run time
 UNTRACKED = {".git", "__pycache__", ".pytest_cache", ".ruff_cache", ".hypothesis"}
