@@ -82,8 +82,8 @@ def test_bad_sigma_is_a_clear_error(capsys):
     assert capsys.readouterr().err.strip().splitlines() == [
         "pvpdw: error: argument --sigma: 'nan': every value must be finite"]
     assert main(["rough", "--sigma", "0.001", "--controller", "pid"]) == 2
-    assert capsys.readouterr().err.strip() == ("pvpdw: error: --controller must be none or stepcontrol "
-                                               "(comma list), got 'pid'")
+    assert capsys.readouterr().err.strip() == ("pvpdw: error: unknown controller 'pid'; controllers are: "
+                                               "none, stepcontrol, energy")
 
 
 def test_rough_cli_prints_the_walk(capsys):

@@ -18,16 +18,21 @@ gait) and `steps_to_settle` (the first step from which every post-impact state l
 The kind is `Settings.cell`, plain JSON data, so it is stored with the grid, compared on
 resume and sent with each task: {"kind": "basin", "period": k of the gait to reach,
 "section": {coordinate: value},
-"controller": None or {"name": "stepcontrol", "K": [3], "s_star": [3], "dphi_max": x}}.
+"controller": None, {"name": "stepcontrol", "K": [3], "s_star": [3], "dphi_max": x} or
+{"name": "energy", "values": {NAME: x}, "step_size": H, "fmu": {"model": M, "sha256": D}}}.
 With the step-to-step controller (systems.stepcontrol), dphi = clip(-K (s - s_star)) of the
-FMU's own law (model/controllers.step_control_law) is set just after each heel strike from
-its post-impact state and held over the step: the ideal step-to-step loop the gain is
-designed for, without a co-simulation master's communication delay.
+FMU's own law (stepcontrol.step_law) is set just after each heel strike from its post-impact
+state and held over the step: the ideal step-to-step loop the gain is designed for, without
+a co-simulation master's communication delay. With the energy-tracking controller the cell
+walks the biped FMU and the controller FMU (its parameter values `values`) under the
+package's master at communication step H (robustness.closed_loop.energy_cell_sim); a Dask
+task ships the controller FMU's bytes with the biped's (`companion_fmus`, `companion`).
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,7 +42,6 @@ from pvpdw_cosim.errors import InputError
 SECTION = ("alpha", "dtheta1", "dtheta2")
 COORDINATES = SECTION            # every grid coordinate a cell kind defines
 KINDS = ("basin",)
-CONTROLLERS = ("none", "stepcontrol")
 EXTRA = {"basin": {"attractor": np.int8, "steps_to_settle": np.int32}}
 NEVER = -1                       # steps_to_settle of a cell that reaches no cycle
 PLUS = ("theta1_plus", "theta2_plus", "dtheta1_plus", "dtheta2_plus")
@@ -73,23 +77,85 @@ def check_cell(cell: Any) -> dict:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise InputError(f"section {name} must be a number, got {v!r:.40}")
         check_coordinate(name, float(v))
-    ctrl = cell.get("controller")
-    if ctrl is not None:
-        if not isinstance(ctrl, Mapping) or ctrl.get("name") != "stepcontrol":
-            raise InputError(f"a basin's controller is None or the step-to-step one, got {ctrl!r:.80}")
-        for key, n in (("K", 3), ("s_star", 3)):
-            v = np.asarray(ctrl.get(key, ()), dtype=float)
-            if v.shape != (n,) or not np.all(np.isfinite(v)):
-                raise InputError(f"the controller's {key} is {n} finite numbers, got {ctrl.get(key)!r:.60}")
-        from pvpdw_cosim.systems.stepcontrol import check_dphi_max
-        check_dphi_max(ctrl.get("dphi_max"))
+    ctrl = check_controller(cell.get("controller"))
     period = cell.get("period")
     if isinstance(period, bool) or not isinstance(period, int) or period < 1:
         raise InputError(f"a basin cell's period (of the gait to reach) is a whole number >= 1, got {period!r:.40}")
     return {"kind": cell["kind"], "period": period, "section": {k: float(section[k]) for k in SECTION},
-            "controller": None if ctrl is None else
-            {"name": "stepcontrol", "K": [float(x) for x in ctrl["K"]],
-             "s_star": [float(x) for x in ctrl["s_star"]], "dphi_max": float(ctrl["dphi_max"])}}
+            "controller": ctrl}
+
+
+def check_controller(ctrl: Any) -> dict | None:
+    """A basin cell's controller (None, stepcontrol's law or the energy system), checked."""
+    if ctrl is None:
+        return None
+    name = ctrl.get("name") if isinstance(ctrl, Mapping) else None
+    if name == "energy":
+        return _check_energy(ctrl)
+    if name != "stepcontrol":
+        raise InputError(f"a basin's controller is None, the step-to-step law or the energy system, got {ctrl!r:.80}")
+    for key, n in (("K", 3), ("s_star", 3)):
+        v = np.asarray(ctrl.get(key, ()), dtype=float)
+        if v.shape != (n,) or not np.all(np.isfinite(v)):
+            raise InputError(f"the controller's {key} is {n} finite numbers, got {ctrl.get(key)!r:.60}")
+    from pvpdw_cosim.systems.stepcontrol import check_dphi_max
+    check_dphi_max(ctrl.get("dphi_max"))
+    return {"name": "stepcontrol", "K": [float(x) for x in ctrl["K"]],
+            "s_star": [float(x) for x in ctrl["s_star"]], "dphi_max": float(ctrl["dphi_max"])}
+
+
+def _check_energy(ctrl: Mapping) -> dict:
+    from pvpdw_cosim.systems.energy_track import CONTROLLER, table
+    from pvpdw_cosim.systems.master import MAX_COMM_STEP
+    values, h, fmu = ctrl.get("values"), ctrl.get("step_size"), ctrl.get("fmu")
+    t = table()
+    if not isinstance(values, Mapping) or not values:
+        raise InputError(f"the energy controller's values are a mapping NAME -> number, got {values!r:.60}")
+    for name, v in values.items():
+        if name not in t.names("parameter"):
+            raise InputError(f"the energy controller has no parameter {name!r:.40}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or t[name].check(float(v)):
+            raise InputError(t[name].check(float(v)) if isinstance(v, (int, float)) and math.isfinite(v)
+                             else f"the energy controller's {name} must be a finite number, got {v!r:.40}")
+    if isinstance(h, bool) or not isinstance(h, (int, float)) or not 0 < h <= MAX_COMM_STEP:
+        raise InputError(f"the energy system's step_size is a number of s in (0, {MAX_COMM_STEP:g}], got {h!r:.40}")
+    if not isinstance(fmu, Mapping) or fmu.get("model") != CONTROLLER or not _is_digest(fmu.get("sha256")):
+        raise InputError(f"the energy controller's fmu is {{model: {CONTROLLER}, sha256: its digest}}, got {fmu!r:.80}")
+    return {"name": "energy", "values": {k: float(v) for k, v in values.items()}, "step_size": float(h),
+            "fmu": {"model": CONTROLLER, "sha256": fmu["sha256"]}}
+
+
+def _is_digest(text: object) -> bool:
+    return isinstance(text, str) and len(text) == 64 and all(c in "0123456789abcdef" for c in text)
+
+
+def companion_fmus(cell: Mapping | None) -> dict[str, Path]:
+    """The FMUs besides the biped's that the cells of kind `cell` run (digest -> this
+    machine's file): what a Dask task ships with the biped's bytes."""
+    ctrl = cell.get("controller") if cell else None
+    if not ctrl or ctrl["name"] != "energy":
+        return {}
+    fmu = ctrl["fmu"]
+    return {fmu["sha256"]: companion(fmu["model"], fmu["sha256"])}
+
+
+def companion(model: str, digest: str) -> Path:
+    """The FMU of controller `model` with SHA-256 `digest`: the copy a Dask task shipped to
+    this worker (atlas.worker.shipped), else this machine's build of it, if it is that FMU."""
+    import hashlib
+
+    from pvpdw_cosim.errors import DataError
+    from pvpdw_cosim.systems.controllers import fmu_path
+
+    from .worker import shipped
+    path = shipped(digest)
+    if path is not None:
+        return path
+    path = fmu_path(model)
+    if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+        raise DataError(f"the {model} FMU here ({path}) is not the one the basin was made with "
+                        f"(SHA-256 {digest[:12]}...): make the map afresh")
+    return path
 
 
 def extra_scalars(cell: Mapping | None) -> dict[str, Any]:
@@ -113,15 +179,12 @@ def steps_to_settle(states: Sequence[Sequence[float]], cycle: Sequence[Sequence[
 def step_control(sim, start: Sequence[float], ctrl: Mapping):
     """The per-step schedule of the step-to-step loop: step k's dphi from the post-impact
     state that begins it (the start for k = 0, the FMU's outputs after strike k)."""
-    import casadi as ca
-
-    from pvpdw_cosim.model.controllers import step_control_law
-    K, s_star, bound = ca.DM(ctrl["K"]), ca.DM(ctrl["s_star"]), float(ctrl["dphi_max"])
+    from pvpdw_cosim.systems.stepcontrol import law_values, step_law
+    law = step_law(law_values(ctrl["K"], ctrl["s_star"], ctrl["dphi_max"]))
 
     def schedule(k: int) -> dict[str, float]:
         x = start if k == 0 else sim.get(PLUS)
-        s = ca.DM([x[0], x[2], x[3]])
-        return {"dphi": float(step_control_law(s, s_star, K, bound)[0])}
+        return {"dphi": law([x[0], x[2], x[3]])}
     return schedule
 
 
@@ -137,8 +200,13 @@ def compute_cell(sim, params: Mapping[str, float], settings, walk) -> dict:
     robot = {k: v for k, v in params.items() if k not in SECTION}
     start = start_state(params, cell)
     ctrl = cell.get("controller")
-    schedule = step_control(sim, start, ctrl) if ctrl else None
-    out = walk(sim, robot, start, settings, schedule=schedule, keep_states=True)
+    if ctrl and ctrl["name"] == "energy":
+        from pvpdw_cosim.robustness.closed_loop import energy_cell_sim
+        with energy_cell_sim(sim.path, robot, ctrl) as system:
+            out = walk(system, robot, start, settings, keep_states=True)
+    else:
+        schedule = step_control(sim, start, ctrl) if ctrl else None
+        out = walk(sim, robot, start, settings, schedule=schedule, keep_states=True)
     states = [start, *out.pop("states")]
     code = int(out["period"])
     out["attractor"] = code

@@ -518,9 +518,11 @@ def _run_dask(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary, cli
               say: Report, t_setup: float, ready: Callable[[], None], if_no_workers: str) -> None:
     from distributed import as_completed
 
+    from .cells import companion_fmus
     from .worker import row_task, seed_task
     fmu = fmu_path.read_bytes()
     key = hashlib.sha256(fmu).hexdigest()
+    companions = tuple((k, p.read_bytes()) for k, p in companion_fmus(grid.settings.cell).items())
     token = uuid.uuid4().hex[:12]
     live: dict[str, Any] = {}
     try:
@@ -547,7 +549,7 @@ def _run_dask(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary, cli
         def submit_seeds(seg: list[tuple[int, ...]], start: tuple[float, ...]) -> None:
             i = order[seg[0]]
             f = client.submit(seed_task, key, fmu, [_seed_params(grid, r) for r in seg], start,
-                              grid.settings, grid.parent(seg[0]) is None,
+                              grid.settings, grid.parent(seg[0]) is None, companions,
                               key=f"pvpdw-atlas-seeds-{token}-{i}", priority=2 * n - i, pure=False)
             live[f.key] = ("seeds", seg, f)
             pending.add(f)
@@ -574,7 +576,7 @@ def _run_dask(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary, cli
                 for row, seed in zip(what, res, strict=True):
                     i = order[row]
                     f = client.submit(row_task, key, fmu, grid.row_params(row), grid.along, values,
-                                      seed, grid.settings, key=f"pvpdw-atlas-row-{token}-{i}",
+                                      seed, grid.settings, companions, key=f"pvpdw-atlas-row-{token}-{i}",
                                       priority=n - i, pure=False)
                     live[f.key] = ("row", row, f)
                     pending.add(f)

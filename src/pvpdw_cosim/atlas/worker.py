@@ -101,11 +101,26 @@ def _close_all() -> None:
             _cache.popitem()[1].close()
 
 
+def shipped(key: str) -> Path | None:
+    """The file of the FMU with digest `key` if a task brought it to this worker (None else)."""
+    with _cache_lock:
+        copy = _cache.get(key)
+        return None if copy is None or copy.closed else copy.path
+
+
+def _companions(companions: Sequence[tuple[str, bytes]]) -> None:
+    """Keep the FMUs a cell kind runs besides the biped's (atlas.cells.companion_fmus)."""
+    for key, data in companions:
+        fmu_copy(key, data)
+
+
 def seed_task(key: str, fmu: bytes, params: Sequence[Mapping[str, float]], start: Sequence[float],
-              settings: Settings, head: bool) -> list[dict]:
+              settings: Settings, head: bool, companions: Sequence[tuple[str, bytes]] = ()) -> list[dict]:
     """The first cells of a run of rows, each from the one before (the first from `start`;
-    with `head`, the fixed transient: it is the root)."""
+    with `head`, the fixed transient: it is the root); `companions`: (digest, bytes) of the
+    other FMUs the cells run."""
     out = []
+    _companions(companions)
     with fmu_copy(key, fmu).use() as sim:
         for i, p in enumerate(params):
             seed = compute_seed(sim, p, start, settings, head and i == 0)
@@ -115,8 +130,10 @@ def seed_task(key: str, fmu: bytes, params: Sequence[Mapping[str, float]], start
 
 
 def row_task(key: str, fmu: bytes, row_params: Mapping[str, float], along: str,
-             values: Sequence[float], seed: Mapping, settings: Settings) -> dict:
+             values: Sequence[float], seed: Mapping, settings: Settings,
+             companions: Sequence[tuple[str, bytes]] = ()) -> dict:
     """The rest of a row from its seed."""
+    _companions(companions)
     with fmu_copy(key, fmu).use() as sim:
         return compute_row(sim, row_params, along, values, seed, settings)
 

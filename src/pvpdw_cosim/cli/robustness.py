@@ -6,7 +6,6 @@ import argparse
 import json
 import shlex
 
-from pvpdw_cosim.atlas.cells import CONTROLLERS
 from pvpdw_cosim.cli.args import (
     add_param,
     count,
@@ -33,17 +32,26 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scan-step", type=positive, default=1e-3, metavar="M", help="scan step in dh (m, default 0.001)")
     p.add_argument("--scan-to", type=positive, default=0.1, metavar="M",
                    help="largest |dh| scanned (m, default 0.1)")
-    p.add_argument("--controller", choices=("stepcontrol", "energy"), default=None,
-                   help="measure the 1-period gait held by this controller FMU (GSN from the FMUs only)")
+    add_controller(p, "none (the open loop's stable gait, default), or the 1-period gait held by the "
+                   "controller FMU stepcontrol or energy (GSN from the FMUs only)")
     add_param(p)
     p.set_defaults(func=cmd_gsn)
     add_basin_parsers(sub)
     add_rough_parsers(sub)
 
 
+def add_controller(p: argparse.ArgumentParser, help: str, many: bool = False) -> None:
+    """--controller NAME (a comma list if `many`): one of robustness.walker.CONTROLLERS, checked
+    by the feature (an unknown name is its one-line error)."""
+    from pvpdw_cosim.robustness.walker import CONTROLLERS
+    p.add_argument("--controller", default="none", metavar="NAME[,NAME...]" if many else "NAME",
+                   help=f"{'/'.join(CONTROLLERS)}: {help}")
+
+
 def cmd_gsn(args: argparse.Namespace) -> int:
     from pvpdw_cosim.robustness.report import robustness
-    if args.controller:
+    from pvpdw_cosim.robustness.walker import check_controller
+    if check_controller(args.controller) != "none":
         return _controlled(args)
     out = robustness(parameters(args.param), K=args.steps, survive_steps=args.survive,
                      scan_step=args.scan_step, scan_to=args.scan_to)
@@ -83,8 +91,8 @@ def add_basin_parsers(sub: argparse._SubParsersAction) -> None:
                    help="a section coordinate (alpha, dtheta1, dtheta2) on the grid; two or three")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="fix a section coordinate off the gait's value; repeatable")
-    p.add_argument("--controller", choices=CONTROLLERS, default="none",
-                   help="none (the open loop, default) or stepcontrol (the step-to-step controller)")
+    add_controller(p, "the open loop (default), the step-to-step law applied at each heel strike, or "
+                   "the energy-tracking controller FMU with the biped FMU (the package's master)")
     p.add_argument("--out", required=True, metavar="DIR", help="the Zarr store (a folder)")
     p.add_argument("--resume", action="store_true", help="complete the map in --out")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -168,10 +176,9 @@ def _sigmas(text: str) -> list[float]:
 
 
 def _walker_options(p: argparse.ArgumentParser) -> None:
-    from pvpdw_cosim.robustness.walker import CONTROLLERS
-    p.add_argument("--controller", default="none", help="none (the open loop on its stable gait) or "
-                   "stepcontrol (the step-to-step law holding the 1-period gait); a comma list for several")
-    p.set_defaults(controllers=CONTROLLERS)
+    add_controller(p, "the open loop on its stable gait (default), the step-to-step law or the "
+                   "energy-tracking controller FMU holding the 1-period gait; a comma list for several "
+                   "(Markov: none and stepcontrol)", many=True)
     add_param(p)
 
 
@@ -220,12 +227,8 @@ def add_rough_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def _controllers(args: argparse.Namespace) -> list[str]:
-    from pvpdw_cosim.errors import InputError
-    names = [c.strip() for c in args.controller.split(",") if c.strip()]
-    bad = [c for c in names if c not in args.controllers]
-    if bad or not names:
-        raise InputError(f"--controller must be {' or '.join(args.controllers)} (comma list), got {args.controller!r}")
-    return names
+    from pvpdw_cosim.robustness.walker import check_controller
+    return [check_controller(c.strip()) for c in args.controller.split(",")]
 
 
 def cmd_mfpt(args: argparse.Namespace) -> int:

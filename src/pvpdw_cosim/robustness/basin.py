@@ -6,8 +6,9 @@ walks from its own grid point with the parameters fixed, and stores the class of
 it reaches (`attractor`, the atlas's row.Code: period k, 0 aperiodic, -1 fall) and
 `steps_to_settle`. Coordinates not on the grid are fixed by `section` or take the values of
 the gait the cells should reach: the open loop's stable gait (the smallest stable period, as
-`pvpdw gsn` finds it: for Table I the 2-period gait), or with the step-to-step controller the
-1-period gait it holds. The store's summary.json gives each class's basin fraction.
+`pvpdw gsn` finds it: for Table I the 2-period gait), or with a controller (robustness.walker.
+CONTROLLERS: the step-to-step law, the energy-tracking controller FMU) the 1-period gait it
+holds. The store's summary.json gives each class's basin fraction.
 """
 from __future__ import annotations
 
@@ -17,9 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pvpdw_cosim import params as parameters
-from pvpdw_cosim.atlas.cells import CONTROLLERS, SECTION, check_coordinate, section_point, section_state
+from pvpdw_cosim.atlas.cells import SECTION, check_coordinate, section_point, section_state
 from pvpdw_cosim.atlas.grid import Grid, Settings, parse_axis
 from pvpdw_cosim.errors import InputError
+
+from .walker import check_controller
 
 
 @dataclass(frozen=True)
@@ -36,9 +39,12 @@ class Reference:
 
 def reference(params: Mapping[str, object] | None = None, controller: str = "none") -> Reference:
     """The open loop's stable gait (robustness.gsn.stable_gait), or the 1-period gait the
-    step-to-step controller holds (systems.stepcontrol.design), at `params`."""
-    if controller not in CONTROLLERS:
-        raise InputError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {controller!r:.40}")
+    step-to-step controller (systems.stepcontrol.design) or the energy-tracking controller
+    (closed_loop.energy_cell) holds, at `params`."""
+    if check_controller(controller) == "energy":
+        from .closed_loop import energy_cell
+        state_plus, cell = energy_cell(params)
+        return Reference(1, section_point(state_plus), cell)
     if controller == "stepcontrol":
         from pvpdw_cosim.systems.stepcontrol import design
         c = design(params)

@@ -19,7 +19,8 @@ import hashlib
 import math
 import time
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -46,11 +47,13 @@ def run_chunk(sim, walker: Walker, sigma: float, seed: int, runs: Sequence[int],
     return out
 
 
-def chunk_task(key: str, fmu: bytes, walker: Walker, sigma: float, seed: int, runs: list[int],
-               max_steps: int) -> list[int]:
-    """`run_chunk` on a Dask worker, with the worker's Simulator of the FMU `key`."""
+def chunk_task(fmus: Mapping[str, tuple[str, bytes]], walker: Walker, sigma: float, seed: int,
+               runs: list[int], max_steps: int) -> list[int]:
+    """`run_chunk` on a Dask worker, in the walker's session on the worker's copies of the
+    FMUs it needs (role -> (SHA-256 digest, bytes))."""
     from pvpdw_cosim.atlas.worker import fmu_copy
-    with fmu_copy(key, fmu).use() as sim:
+    paths = {role: fmu_copy(key, data).path for role, (key, data) in fmus.items()}
+    with walker.session(paths) as sim:
         return run_chunk(sim, walker, sigma, seed, runs, max_steps)
 
 
@@ -81,11 +84,11 @@ def monte_carlo(walker: Walker, sigma: float, runs: int = RUNS, seed: int = 0, m
                 progress: bool = True, say: Callable[[str], None] | None = None,
                 fmu_path=None, client=None) -> dict:
     """The MFPT of `walker` at `sigma` from `runs` seeded runs (on Dask unless `serial`: on
-    `client`, or on a cluster started for the call and stopped after it)."""
+    `client`, or on a cluster started for the call and stopped after it); `fmu_path`: the
+    biped's FMU instead of the walker's."""
     sigma = check_sigma(sigma)
     check_counts(runs, max_steps, seed)
-    from pvpdw_cosim.fmu.build import ensure_fmu
-    fmu_path = fmu_path or ensure_fmu()
+    fmus = walker.fmus() | ({"biped": Path(fmu_path)} if fmu_path else {})
     chunks = [list(range(i, min(i + CHUNK, runs))) for i in range(0, runs, CHUNK)]
     bar = Progress([f"sigma {sigma:g} m"], [runs], enabled=progress, unit="runs")
     times: list[int] = [0] * runs
@@ -93,15 +96,14 @@ def monte_carlo(walker: Walker, sigma: float, runs: int = RUNS, seed: int = 0, m
     where = "serial"
     try:
         if serial:
-            from pvpdw_cosim.simulate import Simulator
-            with Simulator(fmu_path) as sim:
+            with walker.session(fmus) as sim:
                 for k, chunk in enumerate(chunks):
                     for i, n in zip(chunk, run_chunk(sim, walker, sigma, seed, chunk, max_steps), strict=True):
                         times[i] = n
                     bar.update(0, sum(len(c) for c in chunks[:k + 1]))
         else:
             with dask_client(scheduler, workers, client) as cl:
-                where = _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, cl, fmu_path, say)
+                where = _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, cl, fmus, say)
     finally:
         bar.close()
     out = {"method": "montecarlo", "controller": walker.controller, "sigma": sigma, "seed": seed,
@@ -124,12 +126,14 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
         _stop_client(client, cluster)
 
 
-def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, client, fmu_path, say) -> str:
+def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, client, fmus, say) -> str:
     from distributed import as_completed
 
     from pvpdw_cosim.atlas.run import _result
-    fmu = fmu_path.read_bytes()
-    key = hashlib.sha256(fmu).hexdigest()
+    shipped = {}
+    for role, path in fmus.items():
+        data = Path(path).read_bytes()
+        shipped[role] = (hashlib.sha256(data).hexdigest(), data)
     token = uuid.uuid4().hex[:12]
     done = 0
     futures = {}
@@ -139,7 +143,7 @@ def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, client, fmu_pat
         if say:
             say(f"{len(chunks)} tasks of up to {CHUNK} runs on {where}")
         for k, chunk in enumerate(chunks):
-            f = client.submit(chunk_task, key, fmu, walker, sigma, seed, chunk, max_steps,
+            f = client.submit(chunk_task, shipped, walker, sigma, seed, chunk, max_steps,
                               key=f"pvpdw-mfpt-{token}-{k}", pure=False)
             futures[f.key] = (chunk, f)
         pending = as_completed([f for _, f in futures.values()])
@@ -172,9 +176,13 @@ def mfpt_study(params: dict | None, sigmas: Sequence[float], controllers: Sequen
     from pvpdw_cosim.simulate import Simulator
 
     from . import markov as mk
-    from .walker import make_walker
+    from .walker import check_chain, check_controller, make_walker
     if method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if isinstance(controllers, str) or not controllers:
+        raise InputError(f"controllers must be a non-empty list of names, got {controllers!r:.40}")
+    for ctrl in controllers:
+        (check_chain if method != "montecarlo" else check_controller)(ctrl)
     sigmas = [check_sigma(s) for s in sigmas]
     check_counts(runs, max_steps, seed)
     chain_kw = {k: v for k, v in (("resolution", resolution), ("bins", bins), ("max_points", max_points))
@@ -199,13 +207,11 @@ def mfpt_study(params: dict | None, sigmas: Sequence[float], controllers: Sequen
 def rough_walk(params: dict | None, sigma: float, steps: int, seed: int = 0, run: int = 0,
                controller: str = "none") -> dict:
     """One walk over the terrain of Monte Carlo run `run` of `seed`: every step's dh, T, alpha."""
-    from pvpdw_cosim.simulate import Simulator
-
     from .walker import make_walker
     check_counts(1, steps, seed)
     walker = make_walker(params, controller)
     terrain = rough_terrain(steps, sigma, seed, run=run)
-    with Simulator() as sim:
+    with walker.session(walker.fmus()) as sim:
         r = walker.walk(sim, terrain)
     n = steps_before_fall(r, steps)
     rows = [{"step": k, "dh": terrain[k], "T": s["T"], "alpha": s["alpha"], "state_plus": list(s["state_plus"])}

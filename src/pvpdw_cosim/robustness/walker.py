@@ -1,27 +1,52 @@
 """A walker on rough terrain: a gait to start on, its parameters, and the control law if any.
 
-`CONTROLLERS`: "none" walks the open loop from its stable gait (the stable valid k-period gait
-of smallest k, as `pvpdw gsn` takes it); "stepcontrol" holds the 1-period gait with the
-step-to-step law of `systems.stepcontrol` (dphi = -K (s - s*), limited to +-dphi_max, s the
-post-impact section state), set at each heel strike from the state the strike left and
-held over the step: the discrete loop the linear design assumes, without the communication
-delay of the SSP system.
+`CONTROLLERS`, the one list of the robustness commands' controllers:
+- "none" walks the open loop from its stable gait (the stable valid k-period gait of
+  smallest k, as `pvpdw gsn` takes it);
+- "stepcontrol" holds the 1-period gait with the step-to-step law (systems.stepcontrol.
+  step_law: dphi = -K (s - s*), limited to +-dphi_max, s the post-impact section state), set
+  at each heel strike from the state the strike left and held over the step: the discrete
+  loop the linear design assumes, without the communication delay of the SSP system;
+- "energy" holds the 1-period gait with the energy-tracking controller FMU, a continuous law
+  run by the package's master with the biped FMU (closed_loop.EnergyWalker, same interface).
 
-The step map x' = F(x, dh) of the walker (one step from the post-impact state x, landing on
-the floor step dh) is the same whether one step or a whole walk is simulated: both the
-Monte Carlo runs and the Markov chain's mesh use `step` and `walk` below.
+A walker says which FMUs it needs (`fmus`: role -> path, whose bytes a Dask task ships) and
+opens the simulator it walks with on copies of them (`session`). The step map x' = F(x, dh)
+of the walker (one step from the post-impact state x, landing on the floor step dh) is the
+same whether one step or a whole walk is simulated for the open loop and stepcontrol: both
+the Monte Carlo runs and the Markov chain's mesh use `step` and `walk` below.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import contextlib
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from pvpdw_cosim.errors import InputError
-from pvpdw_cosim.simulate import PLUS
 
-CONTROLLERS = ("none", "stepcontrol")
+CONTROLLERS = ("none", "stepcontrol", "energy")
+CHAIN_CONTROLLERS = ("none", "stepcontrol")   # whose loop state at a heel strike is the biped's alone
+
+
+def check_controller(name: object) -> str:
+    """`name` if it is one of CONTROLLERS, else InputError naming them."""
+    if not isinstance(name, str) or name not in CONTROLLERS:
+        raise InputError(f"unknown controller {name!r:.40}; controllers are: {', '.join(CONTROLLERS)}")
+    return name
+
+
+def check_chain(name: object) -> str:
+    """A controller the Markov chain is built for (InputError for energy: with the controller
+    inside a co-simulation the state at a heel strike is not the biped's post-impact state
+    alone, the held dphi and the communication grid's phase are part of it)."""
+    if check_controller(name) not in CHAIN_CONTROLLERS:
+        raise InputError(f"the Markov chain is built for the open loop and stepcontrol only (controller "
+                         f"{name!r}: its loop state at a heel strike is more than the biped's); use "
+                         "--method montecarlo")
+    return name
 
 
 @dataclass(frozen=True)
@@ -40,21 +65,28 @@ class Walker:
     def start(self) -> tuple[float, ...]:
         return self.cycle[0]
 
+    def fmus(self) -> dict[str, Path]:
+        """The FMUs a walk runs, by role: the biped's."""
+        from pvpdw_cosim.fmu.build import ensure_fmu
+        return {"biped": ensure_fmu()}
+
+    @contextlib.contextmanager
+    def session(self, fmus: Mapping[str, Path]) -> Iterator:
+        """The simulator to walk with, on the FMUs `fmus` (role -> path, as `fmus()`)."""
+        from pvpdw_cosim.simulate import Simulator
+        with Simulator(fmus["biped"]) as sim:
+            yield sim
+
     def dphi(self, x: Sequence[float]) -> float:
         """The slope offset held over the step that starts at post-impact state x (0 open loop)."""
-        if self.controller == "none":
+        if self.controller != "stepcontrol":
             return 0.0
-        import casadi as ca
-
-        from pvpdw_cosim.model.controllers import step_control_law
-        from pvpdw_cosim.periodic.model_functions import section_coordinates
-        dphi, _ = step_control_law(ca.DM(section_coordinates(np.asarray(x))), ca.DM(self.s_star),
-                                   ca.DM(self.gain), self.dphi_max)
-        return float(dphi)
+        from pvpdw_cosim.systems.stepcontrol import law_values, step_law
+        return step_law(law_values(self.gain, self.s_star, self.dphi_max))([x[0], x[2], x[3]])
 
     def inputs(self, x: Sequence[float], dh: float) -> dict[str, float]:
         out = {"dh": float(dh)}
-        if self.controller != "none":
+        if self.controller == "stepcontrol":
             out["dphi"] = self.dphi(x)
         return out
 
@@ -68,13 +100,16 @@ class Walker:
     def walk(self, sim, terrain: Sequence[float], state: Sequence[float] | None = None):
         """The run over `terrain` (strike k lands on terrain[k]) from `state` (the gait's)."""
         x0 = tuple(state) if state is not None else self.start
-        if self.controller == "none":
+        if self.controller != "stepcontrol":   # no law applied from here
             return sim.run_steps(len(terrain), state=x0, params=self.params, schedule=list(terrain))
+        from pvpdw_cosim.simulate import PLUS
+        from pvpdw_cosim.systems.stepcontrol import law_values, step_law
+        law = step_law(law_values(self.gain, self.s_star, self.dphi_max))
 
         def plan(k: int) -> dict[str, float]:
             # called right after strike k is recorded: the FMU's post-impact outputs are its state
             x = x0 if k == 0 else sim.get(PLUS)
-            return self.inputs(x, terrain[min(k, len(terrain) - 1)])
+            return {"dh": float(terrain[min(k, len(terrain) - 1)]), "dphi": law([x[0], x[2], x[3]])}
         return sim.run_steps(len(terrain), state=x0, params=self.params, schedule=plan)
 
 
@@ -83,13 +118,15 @@ def make_walker(params: Mapping[str, float] | None = None, controller: str = "no
     from pvpdw_cosim import params as parameters
 
     from .gsn import _step_start, mf_params, stable_gait
-    if controller not in CONTROLLERS:
-        raise InputError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+    check_controller(controller)
     over = parameters.check(dict(params or {}))
     if controller == "none":
         gait, _ = stable_gait(over)
         cycle = tuple(tuple(float(v) for v in _step_start(gait, j)) for j in range(gait.k))
         return Walker("none", mf_params(gait), cycle, gait.k)
+    if controller == "energy":
+        from .closed_loop import energy_walker
+        return energy_walker(over)
     from pvpdw_cosim.systems.stepcontrol import design
     ctrl = design(over)
     return Walker("stepcontrol", mf_params(ctrl.gait), (tuple(float(v) for v in _step_start(ctrl.gait, 0)),), 1,

@@ -27,6 +27,9 @@ from pvpdw_cosim.records import replacing
 from pvpdw_cosim.systems.catalog import make_system
 from pvpdw_cosim.systems.master import Master, perturbed
 from pvpdw_cosim.systems.ssp import System
+from pvpdw_cosim.systems.stepcontrol import step_law
+
+__all__ = ["closed_loop", "early_return_study", "run_part", "step_law", "tolerance_effect"]
 
 HS = (0.1, 0.03, 0.01, 3e-3, 1e-3)   # from the longest down, so a small study is a quick one
 N_STEPS, PERTURB = 20, 1e-3
@@ -36,21 +39,11 @@ RESULT, FIGURE = "early_return.json", "systems_early_return.png"
 Tally = Callable[[int], None]
 
 
-def step_law(parameters: Mapping[str, float]) -> Callable[[Sequence[float]], float]:
-    """dphi of the step-to-step controller for a post-impact section state, from the
-    controller's own CasADi function and its component's parameter values."""
-    from pvpdw_cosim.model.controllers import STEP_CONTROL_TABLE, step_control_functions
-    from pvpdw_cosim.model.variables import load
-    table = load(STEP_CONTROL_TABLE)
-    p = [float(parameters.get(v.name, v.start)) for v in table.model_parameters]
-    f = step_control_functions()["output"]
-    return lambda s: float(f(list(map(float, s)), p)[0])
-
-
 def closed_loop(system: System, n_steps: int, perturb: float | None = None,
                 tally: Tally | None = None) -> list[dict]:
     """The one-FMU closed loop of the stabilized `system`: records per heel strike, with
-    the dphi held over the step that the heel strike ends."""
+    the dphi held over the step that the heel strike ends (stepcontrol.step_law of the
+    controller component's parameter values)."""
     from pvpdw_cosim.simulate import Simulator
     biped = system.component("biped")
     law = step_law(system.component("stepcontrol").parameters)

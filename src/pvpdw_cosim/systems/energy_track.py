@@ -83,12 +83,15 @@ def parts(overrides: Mapping[str, object], state_plus: Sequence[float], biped_va
     """(components, connections) of the energy-tracking system: biped.thetaH, biped.E ->
     controller; controller.dphi -> biped.dphi."""
     from pvpdw_cosim.systems import controllers
-    from pvpdw_cosim.systems.ssp import Component, fmu_connectors
     check_level(overrides)
     ctrl_values = controller_values(overrides, state_plus, k_E, dphi_max)
-    biped_fmu, ctrl_fmu = controllers.fmu_path("biped"), controllers.fmu_path(CONTROLLER)
+    return wiring(controllers.fmu_path("biped"), controllers.fmu_path(CONTROLLER), biped_values, ctrl_values)
+
+
+def wiring(biped_fmu, ctrl_fmu, biped_values: Mapping[str, object], ctrl_values: Mapping[str, float]):
+    """(components, connections) of `parts` on the given FMU files (a Dask worker's copies)."""
+    from pvpdw_cosim.systems.ssp import Component, fmu_connectors
     comps = [Component("biped", biped_fmu, dict(biped_values), fmu_connectors(biped_fmu)),
-             Component(CONTROLLER, ctrl_fmu, ctrl_values, fmu_connectors(ctrl_fmu))]
+             Component(CONTROLLER, ctrl_fmu, dict(ctrl_values), fmu_connectors(ctrl_fmu))]
     conns = [("biped", s, CONTROLLER, s) for s in SIGNALS] + [(CONTROLLER, "dphi", "biped", "dphi")]
     return comps, conns
-

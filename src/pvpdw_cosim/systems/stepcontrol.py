@@ -19,8 +19,9 @@ step, the weak side. The gain acts on deviations only, so the gait held is the o
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -98,9 +99,7 @@ class StepController:
 
     def fmu_parameters(self) -> dict[str, float]:
         """Parameter values of the step-control FMU (model/controllers/step_control.toml)."""
-        return {**dict(zip(GAIN_NAMES, map(float, self.K), strict=False)),
-                **dict(zip(STAR_NAMES, map(float, self.s_star), strict=False)),
-                "dphi_max": float(self.dphi_max)}
+        return law_values(self.K, self.s_star, self.dphi_max)
 
     def to_dict(self) -> dict:
         def cplx(mu):
@@ -124,6 +123,32 @@ def design(overrides: Mapping[str, object] | None = None, dphi_max: float | None
     gait = gait if gait is not None else solve_periodic_gait(1, over)
     A, B = linearise(gait)
     return StepController(gait, A, B, deadbeat_gain(A, B), float(dphi_max), dict(over))
+
+
+def law_values(K: Sequence[float], s_star: Sequence[float], dphi_max: float) -> dict[str, float]:
+    """The step-control FMU's parameter values for gain K, held section state s_star, bound."""
+    return {**dict(zip(GAIN_NAMES, map(float, K), strict=True)),
+            **dict(zip(STAR_NAMES, map(float, s_star), strict=True)), "dphi_max": float(dphi_max)}
+
+
+def step_law(values: Mapping[str, float]) -> Callable[[Sequence[float]], float]:
+    """The law applied: section state s = (theta1, dtheta1, dtheta2) just after a heel strike
+    -> dphi = clip(-K (s - s_star), +-dphi_max), held over the step the strike begins.
+
+    `values` are the step-control FMU's parameters (law_values; those not given take the
+    table's start values). Evaluated by the FMU's own CasADi function, so the Python loops
+    (basin cells, the rough-terrain walker, the one-FMU reference of early return) apply
+    the law the controller FMU applies."""
+    table = load(_step_table())
+    p = [float(values.get(v.name, v.start)) for v in table.model_parameters]
+    f = _law_function()
+    return lambda s: float(f(list(map(float, s)), p)[0])
+
+
+@cache
+def _law_function():
+    from pvpdw_cosim.model.controllers import step_control_functions
+    return step_control_functions()["output"]
 
 
 def check_dphi_max(value: object) -> float:
