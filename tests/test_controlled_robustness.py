@@ -1,0 +1,140 @@
+"""The controllers on basin and MFPT (issue 19): one step-to-step law for every Python loop, the
+energy-tracking controller FMU behind the walker's interface, one list of controllers.
+
+At R = 0.3 m, l_T = 0.1 m the open loop's 1-period gait is stable and the energy controller
+holds it (docs/robustness-of-gaits.md), so its cells and runs have a meaning to check: the
+gait's own section point is a period-1 attractor reached at once, a point far off falls; on
+level ground every run walks to the cap, on 5 cm steps every run falls within two strikes.
+"""
+from __future__ import annotations
+
+import hashlib
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from pvpdw_cosim.atlas import cells, worker
+from pvpdw_cosim.atlas.store import load
+from pvpdw_cosim.cli import main
+from pvpdw_cosim.errors import DataError, InputError
+from pvpdw_cosim.model.controllers import step_control_law
+from pvpdw_cosim.robustness.basin import reference, run_basin
+from pvpdw_cosim.robustness.mfpt import monte_carlo, mfpt_study
+from pvpdw_cosim.robustness.walker import CONTROLLERS, Walker, make_walker
+from pvpdw_cosim.systems import early_return
+from pvpdw_cosim.systems.stepcontrol import law_values, step_law
+
+HELD = {"R": 0.3, "l_T": 0.1}   # the energy controller holds the 1-period gait here
+
+
+def test_the_one_law_gives_the_dphi_the_three_loops_gave():
+    """stepcontrol.step_law (the FMU's CasADi function) against the expression the basin cells
+    and the walker evaluated before (step_control_law on CasADi DMs), bit for bit, inside and
+    at the clip; the walker and early return's reference use that one function."""
+    rng = np.random.default_rng(19)
+    for _ in range(300):
+        K, s_star, x = rng.normal(size=3) * 10, rng.normal(size=3), rng.normal(size=4)
+        bound = float(abs(rng.normal()) * rng.choice([1e-3, 1.0]))
+        s = [x[0], x[2], x[3]]
+        before = float(step_control_law(ca.DM(s), ca.DM(s_star), ca.DM(K), bound)[0])
+        assert step_law(law_values(K, s_star, bound))(s) == before
+        w = Walker("stepcontrol", {}, (tuple(x),), 1, tuple(K), tuple(s_star), bound)
+        assert w.dphi(x) == before
+        assert abs(before) <= bound
+    assert early_return.step_law is step_law
+    assert Walker("none", {}, ((0.0,) * 4,), 1).dphi([0.1, -0.1, 1.0, 1.0]) == 0.0
+
+
+@pytest.fixture(scope="module")
+def energy_walker():
+    return make_walker(HELD, "energy")
+
+
+def test_energy_mfpt_walks_to_the_cap_on_level_ground_and_falls_at_once_on_big_steps(energy_walker):
+    flat = monte_carlo(energy_walker, 0.0, runs=3, seed=1, max_steps=30, serial=True, progress=False)
+    assert (flat["controller"], flat["censored"], flat["mfpt"], flat["lower_bound"]) == ("energy", 3, 30.0, True)
+    rough = monte_carlo(energy_walker, 0.05, runs=6, seed=1, max_steps=30, serial=True, progress=False)
+    assert rough["falls"] == 6 and rough["max_steps_seen"] <= 2
+
+
+def test_energy_mfpt_on_dask_is_the_serial_one(energy_walker):
+    """The controller FMU's bytes go with the biped's to the worker: the same first-passage times."""
+    kw = dict(runs=6, seed=0, max_steps=40, progress=False)
+    serial = monte_carlo(energy_walker, 0.003, serial=True, **kw)
+    dask = monte_carlo(energy_walker, 0.003, workers=1, **kw)
+    assert dask["where"].startswith("dask LocalCluster")
+    assert serial["falls"] > 0 and serial["min_steps"] < serial["max_steps_seen"]   # runs that differ
+    for key in ("mfpt", "ci95", "censored", "min_steps", "max_steps_seen"):
+        assert dask[key] == serial[key]
+
+
+def test_energy_basin_cell_at_the_gait_settles_to_period_1_and_a_far_one_falls(tmp_path):
+    ref = reference(HELD, "energy")
+    assert ref.period == 1 and ref.controller["name"] == "energy"
+    pt = ref.section
+    grids = [f"alpha={pt['alpha']:.12f},{pt['alpha'] + 0.15:.12f}",
+             f"dtheta1={pt['dtheta1']:.12f},{pt['dtheta1'] + 1.2:.12f}"]
+    kw = dict(params=HELD, controller="energy", ref=ref, progress=False, report=lambda s: None)
+    res = run_basin(grids, tmp_path / "serial", serial=True, **kw)
+    ds = load(tmp_path / "serial")
+    assert ds["attractor"].values.tolist() == [[1, -1], [-1, -1]]
+    assert ds["steps_to_settle"].values[0, 0] == 0
+    assert res["summary"]["classes"]["period 1"]["cells"] == 1
+    run_basin(grids, tmp_path / "dask", workers=1, **kw)
+    other = load(tmp_path / "dask")
+    for v in ("attractor", "steps_to_settle", "period", "steps_simulated"):
+        assert np.array_equal(ds[v].values, other[v].values)
+
+
+def test_a_shipped_controller_fmu_is_the_one_a_cell_runs():
+    """A task's companion FMU (digest, bytes) is the file `companion` gives on the worker; a
+    digest no copy and no local build has is a DataError."""
+    from pvpdw_cosim.systems.controllers import fmu_path
+    data = fmu_path("energytrack").read_bytes()
+    key = hashlib.sha256(data).hexdigest()
+    with worker._cache_lock:
+        assert key not in worker._cache
+    worker._companions([(key, data)])
+    try:
+        path = cells.companion("energytrack", key)
+        assert path != fmu_path("energytrack") and path.read_bytes() == data
+    finally:
+        with worker._cache_lock:
+            worker._cache.pop(key).close()
+    assert cells.companion("energytrack", key) == fmu_path("energytrack")
+    with pytest.raises(DataError, match="is not the one the basin was made with"):
+        cells.companion("energytrack", "0" * 64)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"name": "pid"}, "is None, the step-to-step law or the energy system"),
+    ({"name": "energy", "values": {"k_E": 0.02, "nope": 1.0}, "step_size": 0.01,
+      "fmu": {"model": "energytrack", "sha256": "0" * 64}}, "has no parameter 'nope'"),
+    ({"name": "energy", "values": {"k_E": 0.02}, "step_size": 0.5,
+      "fmu": {"model": "energytrack", "sha256": "0" * 64}}, "step_size is a number of s in"),
+    ({"name": "energy", "values": {"k_E": 0.02}, "step_size": 0.01, "fmu": {"model": "energytrack"}},
+     "fmu is {model: energytrack, sha256: its digest}"),
+])
+def test_a_bad_cell_controller_is_one_clear_error(bad, message):
+    with pytest.raises(InputError, match=message.replace("(", r"\(").replace("{", r"\{")):
+        cells.check_controller(bad)
+
+
+def test_one_controller_list_and_one_error_for_the_three_commands(capsys, tmp_path):
+    assert CONTROLLERS == ("none", "stepcontrol", "energy")
+    line = "pvpdw: error: unknown controller 'pid'; controllers are: none, stepcontrol, energy"
+    for argv in (["gsn", "--controller", "pid"],
+                 ["basin", "--controller", "pid", "--grid", "alpha=0.2,0.3", "--grid", "dtheta1=1,2",
+                  "--out", str(tmp_path / "b")],
+                 ["mfpt", "--sigma", "0.001", "--controller", "none,pid"]):
+        assert main(argv) == 2
+        assert capsys.readouterr().err.strip() == line
+    assert not (tmp_path / "b").exists()
+
+
+def test_the_markov_chain_refuses_the_energy_controller(capsys):
+    with pytest.raises(InputError, match="built for the open loop and stepcontrol only"):
+        mfpt_study(HELD, [0.001], ["none", "energy"], "both")
+    assert main(["mfpt", "--sigma", "0.001", "--controller", "energy", "--method", "markov"]) == 2
+    assert "use --method montecarlo" in capsys.readouterr().err
