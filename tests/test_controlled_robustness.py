@@ -20,7 +20,7 @@ from pvpdw_cosim.cli import main
 from pvpdw_cosim.errors import DataError, InputError
 from pvpdw_cosim.model.controllers import step_control_law
 from pvpdw_cosim.robustness.basin import reference, run_basin
-from pvpdw_cosim.robustness.mfpt import monte_carlo, mfpt_study
+from pvpdw_cosim.robustness.mfpt import mfpt_study, monte_carlo
 from pvpdw_cosim.robustness.walker import CONTROLLERS, Walker, make_walker
 from pvpdw_cosim.systems import early_return
 from pvpdw_cosim.systems.stepcontrol import law_values, step_law

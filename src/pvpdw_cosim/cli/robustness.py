@@ -32,8 +32,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scan-step", type=positive, default=1e-3, metavar="M", help="scan step in dh (m, default 0.001)")
     p.add_argument("--scan-to", type=positive, default=0.1, metavar="M",
                    help="largest |dh| scanned (m, default 0.1)")
-    add_controller(p, "none (the open loop's stable gait, default), or the 1-period gait held by the "
-                   "controller FMU stepcontrol or energy (GSN from the FMUs only)")
+    add_controller(p, "the open loop's stable gait (default), or the 1-period gait held by that "
+                   "controller FMU (GSN from the FMUs only)")
     add_param(p)
     p.set_defaults(func=cmd_gsn)
     add_basin_parsers(sub)
@@ -85,8 +85,9 @@ def add_basin_parsers(sub: argparse._SubParsersAction) -> None:
         "and store the attractor each reaches (its period, 0 aperiodic, -1 fall) and the steps "
         "it takes to settle, in an atlas store (Zarr; Dask, --resume and the lock as `pvpdw "
         "atlas`). Coordinates not on the grid are --set or take the values of the gait the cells "
-        "should reach: the open loop's stable gait, or the 1-period gait the step-to-step "
-        "controller holds. Prints each attractor's basin fraction (also in summary.json).")
+        "should reach: the open loop's stable gait, or the 1-period gait the controller (the "
+        "step-to-step law or the energy-tracking controller FMU) holds. Prints each attractor's "
+        "basin fraction (also in summary.json).")
     p.add_argument("--grid", action="append", required=True, metavar="NAME=START:STOP:N|NAME=V1,V2,...",
                    help="a section coordinate (alpha, dtheta1, dtheta2) on the grid; two or three")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",

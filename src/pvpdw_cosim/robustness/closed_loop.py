@@ -76,8 +76,9 @@ class SystemSim:
 
     def get(self, names: Sequence[str]) -> list:
         """The biped's variables `names` now."""
+        from pvpdw_cosim.fmi_binding import WARNING
         values = self._plant.values(list(names))
-        if values.read() > 1:   # worse than fmi2Warning
+        if values.read() > WARNING:
             raise FMUError(f"{self.system.label}: the biped refused to give {', '.join(names)}")
         return values.buf[:]
 
