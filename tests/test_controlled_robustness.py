@@ -20,7 +20,7 @@ from pvpdw_cosim.cli import main
 from pvpdw_cosim.errors import DataError, InputError
 from pvpdw_cosim.model.controllers import step_control_law
 from pvpdw_cosim.robustness.basin import reference, run_basin
-from pvpdw_cosim.robustness.mfpt import mfpt_study, monte_carlo
+from pvpdw_cosim.robustness.mfpt import dask_client, mfpt_study, monte_carlo
 from pvpdw_cosim.robustness.walker import CONTROLLERS, Walker, make_walker
 from pvpdw_cosim.systems import early_return
 from pvpdw_cosim.systems.stepcontrol import law_values, step_law
@@ -58,30 +58,43 @@ def test_energy_mfpt_walks_to_the_cap_on_level_ground_and_falls_at_once_on_big_s
     assert rough["falls"] == 6 and rough["max_steps_seen"] <= 2
 
 
-def test_energy_mfpt_on_dask_is_the_serial_one(energy_walker):
-    """The controller FMU's bytes go with the biped's to the worker: the same first-passage times."""
-    kw = dict(runs=6, seed=0, max_steps=40, progress=False)
-    serial = monte_carlo(energy_walker, 0.003, serial=True, **kw)
-    dask = monte_carlo(energy_walker, 0.003, workers=1, **kw)
-    assert dask["where"].startswith("dask LocalCluster")
-    assert serial["falls"] > 0 and serial["min_steps"] < serial["max_steps_seen"]   # runs that differ
-    for key in ("mfpt", "ci95", "censored", "min_steps", "max_steps_seen"):
-        assert dask[key] == serial[key]
+def _grids(point: dict) -> list[str]:
+    """2 x 2 cells: the gait's own point (to 12 digits), and 0.15 rad, 1.2 rad/s off it."""
+    return [f"alpha={point['alpha']:.12f},{point['alpha'] + 0.15:.12f}",
+            f"dtheta1={point['dtheta1']:.12f},{point['dtheta1'] + 1.2:.12f}"]
 
 
-def test_energy_basin_cell_at_the_gait_settles_to_period_1_and_a_far_one_falls(tmp_path):
+@pytest.fixture(scope="module")
+def energy_basin(tmp_path_factory):
     ref = reference(HELD, "energy")
+    path = tmp_path_factory.mktemp("basin") / "serial"
+    res = run_basin(_grids(ref.section), path, params=HELD, controller="energy", ref=ref, serial=True,
+                    progress=False, report=lambda s: None)
+    return ref, res, load(path)
+
+
+def test_energy_basin_cell_at_the_gait_settles_to_period_1_and_a_far_one_falls(energy_basin):
+    ref, res, ds = energy_basin
     assert ref.period == 1 and ref.controller["name"] == "energy"
-    pt = ref.section
-    grids = [f"alpha={pt['alpha']:.12f},{pt['alpha'] + 0.15:.12f}",
-             f"dtheta1={pt['dtheta1']:.12f},{pt['dtheta1'] + 1.2:.12f}"]
-    kw = dict(params=HELD, controller="energy", ref=ref, progress=False, report=lambda s: None)
-    res = run_basin(grids, tmp_path / "serial", serial=True, **kw)
-    ds = load(tmp_path / "serial")
     assert ds["attractor"].values.tolist() == [[1, -1], [-1, -1]]
     assert ds["steps_to_settle"].values[0, 0] == 0
     assert res["summary"]["classes"]["period 1"]["cells"] == 1
-    run_basin(grids, tmp_path / "dask", workers=1, **kw)
+
+
+def test_on_dask_the_energy_mfpt_and_basin_are_the_serial_ones(energy_walker, energy_basin, tmp_path):
+    """One LocalCluster of one worker: the controller FMU's bytes go with the biped's to the
+    worker (the walker's FMUs for MFPT, the cell kind's companions for the basin)."""
+    ref, _, ds = energy_basin
+    kw = dict(runs=6, seed=0, max_steps=40, progress=False)
+    serial = monte_carlo(energy_walker, 0.003, serial=True, **kw)
+    assert serial["falls"] > 0 and serial["min_steps"] < serial["max_steps_seen"]   # runs that differ
+    with dask_client(workers=1) as client:
+        dask = monte_carlo(energy_walker, 0.003, client=client, **kw)
+        run_basin(_grids(ref.section), tmp_path / "dask", params=HELD, controller="energy", ref=ref,
+                  scheduler=client.scheduler.address, progress=False, report=lambda s: None)
+    assert dask["where"].startswith("dask")
+    for key in ("mfpt", "ci95", "censored", "min_steps", "max_steps_seen"):
+        assert dask[key] == serial[key]
     other = load(tmp_path / "dask")
     for v in ("attractor", "steps_to_settle", "period", "steps_simulated"):
         assert np.array_equal(ds[v].values, other[v].values)
