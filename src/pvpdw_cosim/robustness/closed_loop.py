@@ -86,8 +86,9 @@ class SystemSim:
             tol: float | None = None, stop: Callable[[list[dict]], bool] | None = None,
             schedule: Sequence[float | Mapping[str, float]] | None = None):
         """n heel strikes from `state` (the bound start state if None), or fewer when `stop(steps)`,
-        asked after each strike, is true; `params` must be the system's own (the system is
-        built for them); schedule[k] is the floor step dh of strike k (a number or {"dh": v})."""
+        asked after each strike, is true (the run then ends there, not fallen: a stop rule ends
+        settled walks); `params` must be the system's own (the system is built for them);
+        schedule[k] is the floor step dh of strike k (a number or {"dh": v})."""
         from pvpdw_cosim.systems.master import CosimRun
         biped = self.system.component(self.master.plant)
         if params is not None:
