@@ -58,6 +58,15 @@ def test_energy_mfpt_walks_to_the_cap_on_level_ground_and_falls_at_once_on_big_s
     assert rough["falls"] == 6 and rough["max_steps_seen"] <= 2
 
 
+
+def test_the_energy_walker_refuses_the_biped_alone(energy_walker, sim):
+    """On a bare biped Simulator the walk would go without the controller: an error instead."""
+    with pytest.raises(InputError, match="walks in its own session"):
+        energy_walker.walk(sim, [0.0] * 3)
+    with pytest.raises(InputError, match="walks in its own session"):
+        energy_walker.step(sim, energy_walker.start, 0.0)
+
+
 def _grids(point: dict) -> list[str]:
     """2 x 2 cells: the gait's own point (to 12 digits), and 0.15 rad, 1.2 rad/s off it."""
     return [f"alpha={point['alpha']:.12f},{point['alpha'] + 0.15:.12f}",

@@ -163,6 +163,20 @@ class EnergyWalker(Walker):
         with SystemSim(system, self.h) as sim:
             yield sim
 
+    def step(self, sim, x: Sequence[float], dh: float):
+        return super().step(_own(sim), x, dh)
+
+    def walk(self, sim, terrain: Sequence[float], state: Sequence[float] | None = None):
+        return super().walk(_own(sim), terrain, state)
+
+
+def _own(sim) -> SystemSim:
+    """`sim` if it is a system's (a bare biped Simulator would walk without the controller)."""
+    if not isinstance(sim, SystemSim):
+        raise InputError("the energy walker walks in its own session (walker.session(walker.fmus())), "
+                         f"not on a {type(sim).__name__} of the biped alone")
+    return sim
+
 
 def energy_cell(overrides: Mapping[str, object] | None = None, h: float = STEP_SIZE) -> tuple[list[float], dict]:
     """The post-impact state of the gait the energy controller holds, and a basin cell's
