@@ -35,6 +35,9 @@ pvpdw basin --grid alpha=0.05:0.45:60 --grid dtheta1=0.1:1.3:60 --out "$out/basi
 pvpdw basin --grid alpha=0.05:0.45:60 --grid dtheta1=0.1:1.3:60 --controller stepcontrol \
     --out "$out/basin-closed" --quiet --json > "$out/basin-closed.json"
 pvpdw basin-plot "$out/basin-open" "$out/basin-closed" --out "$out/basins.png"
+pvpdw mfpt --sigma 0.001,0.0015,0.002 --controller none,stepcontrol,energy --runs 200 --max-steps 5000 \
+    --serial --quiet --out "$out/mfpt-controllers.json" > /dev/null   # robustness-of-gaits.md, the three controllers
+pvpdw mfpt-plot "$out/mfpt-controllers.json" --out "$out/mfpt-controllers.png"
 pvpdw continue --param l_T --from 0.1 --to 0.36 --param R=0.3 --max-period 32 --out "$out/cascade" \
     --no-progress && cp "$out/cascade/continuation.json" "$out/cascade.json"   # the doublings to 32 -> 64
 pvpdw lyapunov --grid l_T=0.30:0.352:131 --param R=0.3 --steps 400 --discard 200 \

@@ -8,8 +8,9 @@ from pathlib import Path
 from pvpdw_cosim.errors import DataError
 from pvpdw_cosim.plots import save, subplots
 
-COLOURS = {"none": "#1f77b4", "stepcontrol": "#d62728"}
-LABELS = {"none": "open loop (stable gait)", "stepcontrol": "step-to-step control (1-period gait)"}
+COLOURS = {"none": "#1f77b4", "stepcontrol": "#d62728", "energy": "#2ca02c"}
+LABELS = {"none": "open loop (stable gait)", "stepcontrol": "step-to-step control (1-period gait)",
+          "energy": "energy tracking (controller FMU)"}
 
 
 def _results(studies: Sequence[Mapping]) -> list[Mapping]:
