@@ -133,6 +133,8 @@ def test_a_shipped_controller_fmu_is_the_one_a_cell_runs():
     ({"name": "pid"}, "is None, the step-to-step law or the energy system"),
     ({"name": "energy", "values": {"k_E": 0.02, "nope": 1.0}, "step_size": 0.01,
       "fmu": {"model": "energytrack", "sha256": "0" * 64}}, "has no parameter 'nope'"),
+    ({"name": "energy", "values": {"k_E": float("nan")}, "step_size": 0.01,
+      "fmu": {"model": "energytrack", "sha256": "0" * 64}}, "k_E must be a finite number"),
     ({"name": "energy", "values": {"k_E": 0.02}, "step_size": 0.5,
       "fmu": {"model": "energytrack", "sha256": "0" * 64}}, "step_size is a number of s in"),
     ({"name": "energy", "values": {"k_E": 0.02}, "step_size": 0.01, "fmu": {"model": "energytrack"}},

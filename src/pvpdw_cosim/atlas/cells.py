@@ -114,9 +114,11 @@ def _check_energy(ctrl: Mapping) -> dict:
     for name, v in values.items():
         if name not in t.names("parameter"):
             raise InputError(f"the energy controller has no parameter {name!r:.40}")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or t[name].check(float(v)):
-            raise InputError(t[name].check(float(v)) if isinstance(v, (int, float)) and math.isfinite(v)
-                             else f"the energy controller's {name} must be a finite number, got {v!r:.40}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(f"the energy controller's {name} must be a finite number, got {v!r:.40}")
+        problem = t[name].check(float(v))
+        if problem:
+            raise InputError(problem)
     if isinstance(h, bool) or not isinstance(h, (int, float)) or not 0 < h <= MAX_COMM_STEP:
         raise InputError(f"the energy system's step_size is a number of s in (0, {MAX_COMM_STEP:g}], got {h!r:.40}")
     if not isinstance(fmu, Mapping) or fmu.get("model") != CONTROLLER or not _is_digest(fmu.get("sha256")):
