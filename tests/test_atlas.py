@@ -449,7 +449,7 @@ def test_atlas_plot_draws_the_classes_and_the_curves(tmp_path, early, capsys):
 def test_the_worker_fmu_copy_frees_an_instance_only_when_no_task_uses_it(fmu_path):
     """Closing a copy (pushed out of the cache) while a task still runs must not free its
     FMU under it."""
-    from pvpdw_cosim.atlas.worker import FMUCopy
+    from pvpdw_cosim.atlas.fmu_copies import FMUCopy
     plugin = FMUCopy(Path(fmu_path).read_bytes(), "test")
     inside, release = threading.Event(), threading.Event()
     seen = {}

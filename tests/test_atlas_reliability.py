@@ -298,8 +298,8 @@ def test_clients_and_workers_killed_on_a_real_cluster(tmp_path, fmu_path):
         c["workers"][0].send_signal(signal.SIGUSR1)   # the dead client's held row may end
 
         def held(dask_worker):
-            from pvpdw_cosim.atlas import worker
-            return [n for n in dask_worker.plugins if "pvpdw" in n], len(worker._cache)
+            from pvpdw_cosim.atlas import fmu_copies
+            return [n for n in dask_worker.plugins if "pvpdw" in n], len(fmu_copies._cache)
         with Client(c["address"], timeout="30s") as client:
             (plugins, copies), = client.run(held).values()
         assert plugins == [] and copies <= 1

@@ -14,14 +14,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from pvpdw_cosim.atlas import cells, worker
+from pvpdw_cosim.atlas import cells, fmu_copies, worker
 from pvpdw_cosim.atlas.store import load
 from pvpdw_cosim.cli import main
 from pvpdw_cosim.errors import DataError, InputError
 from pvpdw_cosim.model.controllers import step_control_law
 from pvpdw_cosim.robustness.basin import reference, run_basin
 from pvpdw_cosim.robustness.mfpt import dask_client, mfpt_study, monte_carlo
-from pvpdw_cosim.robustness.walker import CONTROLLERS, Walker, make_walker
+from pvpdw_cosim.robustness.walker import CONTROLLERS, Walker
+from pvpdw_cosim.robustness.walkers import make_walker
 from pvpdw_cosim.systems import early_return
 from pvpdw_cosim.systems.stepcontrol import law_values, step_law
 
@@ -115,18 +116,18 @@ def test_a_shipped_controller_fmu_is_the_one_a_cell_runs():
     from pvpdw_cosim.systems.controllers import fmu_path
     data = fmu_path("energytrack").read_bytes()
     key = hashlib.sha256(data).hexdigest()
-    with worker._cache_lock:
-        assert key not in worker._cache
+    with fmu_copies._cache_lock:
+        assert key not in fmu_copies._cache
     worker._companions([(key, data)])
     try:
-        path = cells.companion("energytrack", key)
+        path = fmu_copies.companion("energytrack", key)
         assert path != fmu_path("energytrack") and path.read_bytes() == data
     finally:
-        with worker._cache_lock:
-            worker._cache.pop(key).close()
-    assert cells.companion("energytrack", key) == fmu_path("energytrack")
+        with fmu_copies._cache_lock:
+            fmu_copies._cache.pop(key).close()
+    assert fmu_copies.companion("energytrack", key) == fmu_path("energytrack")
     with pytest.raises(DataError, match="is not the one the basin was made with"):
-        cells.companion("energytrack", "0" * 64)
+        fmu_copies.companion("energytrack", "0" * 64)
 
 
 @pytest.mark.parametrize("bad, message", [

@@ -12,7 +12,7 @@ from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.robustness import markov as mk
 from pvpdw_cosim.robustness.mfpt import monte_carlo, run_chunk, summary
 from pvpdw_cosim.robustness.terrain import check_sigma, rough_terrain
-from pvpdw_cosim.robustness.walker import make_walker
+from pvpdw_cosim.robustness.walkers import make_walker
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,7 @@ state and held over the step: the ideal step-to-step loop the gain is designed f
 a co-simulation master's communication delay. With the energy-tracking controller the cell
 walks the biped FMU and the controller FMU (its parameter values `values`) under the
 package's master at communication step H (robustness.closed_loop.energy_cell_sim); a Dask
-task ships the controller FMU's bytes with the biped's (`companion_fmus`, `companion`).
+task ships the controller FMU's bytes with the biped's (`companion_fmus`; atlas.fmu_copies.companion).
 """
 from __future__ import annotations
 
@@ -38,6 +38,8 @@ from typing import Any
 import numpy as np
 
 from pvpdw_cosim.errors import InputError
+
+from .fmu_copies import companion
 
 SECTION = ("alpha", "dtheta1", "dtheta2")
 COORDINATES = SECTION            # every grid coordinate a cell kind defines
@@ -139,25 +141,6 @@ def companion_fmus(cell: Mapping | None) -> dict[str, Path]:
         return {}
     fmu = ctrl["fmu"]
     return {fmu["sha256"]: companion(fmu["model"], fmu["sha256"])}
-
-
-def companion(model: str, digest: str) -> Path:
-    """The FMU of controller `model` with SHA-256 `digest`: the copy a Dask task shipped to
-    this worker (atlas.worker.shipped), else this machine's build of it, if it is that FMU."""
-    import hashlib
-
-    from pvpdw_cosim.errors import DataError
-    from pvpdw_cosim.systems.controllers import fmu_path
-
-    from .worker import shipped
-    path = shipped(digest)
-    if path is not None:
-        return path
-    path = fmu_path(model)
-    if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
-        raise DataError(f"the {model} FMU here ({path}) is not the one the basin was made with "
-                        f"(SHA-256 {digest[:12]}...): make the map afresh")
-    return path
 
 
 def extra_scalars(cell: Mapping | None) -> dict[str, Any]:

@@ -21,7 +21,7 @@ seeds have the higher priority, so a worker that frees up keeps the tree growing
 
 **The FMU on the workers.** Every task carries the FMU's bytes (52 kB) and their SHA-256; a
 worker writes them to its own temporary folder once and keeps one Simulator per thread,
-in a small cache keyed by the digest (atlas.worker): workers need no file system shared
+in a small cache keyed by the digest (atlas.fmu_copies): workers need no file system shared
 with the client, a worker that joins mid-map needs nothing registered, and nothing of a
 client killed mid-map stays on the workers beyond that bounded cache.
 

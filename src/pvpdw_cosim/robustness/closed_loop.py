@@ -195,7 +195,7 @@ def energy_cell(overrides: Mapping[str, object] | None = None, h: float = STEP_S
 def energy_cell_sim(biped_fmu: Path, robot: Mapping[str, object], cell_controller: Mapping) -> SystemSim:
     """The energy system of a basin cell: the biped FMU `biped_fmu` with the robot's values
     `robot` (the grid's fixed parameters) and the controller of `energy_cell`."""
-    from pvpdw_cosim.atlas.cells import companion
+    from pvpdw_cosim.atlas.fmu_copies import companion
     from pvpdw_cosim.systems.energy_track import wiring
     from pvpdw_cosim.systems.ssp import System
     fmu = cell_controller["fmu"]

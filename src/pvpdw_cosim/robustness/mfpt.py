@@ -51,7 +51,7 @@ def chunk_task(fmus: Mapping[str, tuple[str, bytes]], walker: Walker, sigma: flo
                runs: list[int], max_steps: int) -> list[int]:
     """`run_chunk` on a Dask worker, in the walker's session on the worker's copies of the
     FMUs it needs (role -> (SHA-256 digest, bytes))."""
-    from pvpdw_cosim.atlas.worker import fmu_copy
+    from pvpdw_cosim.atlas.fmu_copies import fmu_copy
     paths = {role: fmu_copy(key, data).path for role, (key, data) in fmus.items()}
     with walker.session(paths) as sim:
         return run_chunk(sim, walker, sigma, seed, runs, max_steps)
@@ -176,7 +176,8 @@ def mfpt_study(params: dict | None, sigmas: Sequence[float], controllers: Sequen
     from pvpdw_cosim.simulate import Simulator
 
     from . import markov as mk
-    from .walker import check_chain, check_controller, make_walker
+    from .walker import check_chain, check_controller
+    from .walkers import make_walker
     if method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if isinstance(controllers, str) or not controllers:
@@ -207,7 +208,7 @@ def mfpt_study(params: dict | None, sigmas: Sequence[float], controllers: Sequen
 def rough_walk(params: dict | None, sigma: float, steps: int, seed: int = 0, run: int = 0,
                controller: str = "none") -> dict:
     """One walk over the terrain of Monte Carlo run `run` of `seed`: every step's dh, T, alpha."""
-    from .walker import make_walker
+    from .walkers import make_walker
     check_counts(1, steps, seed)
     walker = make_walker(params, controller)
     terrain = rough_terrain(steps, sigma, seed, run=run)

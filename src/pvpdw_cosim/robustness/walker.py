@@ -113,26 +113,6 @@ class Walker:
         return sim.run_steps(len(terrain), state=x0, params=self.params, schedule=plan)
 
 
-def make_walker(params: Mapping[str, float] | None = None, controller: str = "none") -> Walker:
-    """The walker at `params` (checked against the variable table) with `controller`."""
-    from pvpdw_cosim import params as parameters
-
-    from .gsn import _step_start, mf_params, stable_gait
-    check_controller(controller)
-    over = parameters.check(dict(params or {}))
-    if controller == "none":
-        gait, _ = stable_gait(over)
-        cycle = tuple(tuple(float(v) for v in _step_start(gait, j)) for j in range(gait.k))
-        return Walker("none", mf_params(gait), cycle, gait.k)
-    if controller == "energy":
-        from .closed_loop import energy_walker
-        return energy_walker(over)
-    from pvpdw_cosim.systems.stepcontrol import design
-    ctrl = design(over)
-    return Walker("stepcontrol", mf_params(ctrl.gait), (tuple(float(v) for v in _step_start(ctrl.gait, 0)),), 1,
-                  tuple(float(v) for v in ctrl.K), tuple(float(v) for v in ctrl.s_star), float(ctrl.dphi_max))
-
-
 def steps_before_fall(run, limit: int) -> int | None:
     """The heel strikes a run took before it fell, None if it walked all `limit` (censored)."""
     if run.fell or len(run.steps) < limit:
