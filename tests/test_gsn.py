@@ -42,7 +42,8 @@ def test_linearized_and_fmu_gsn_agree(sim, table1_gait):
 
 def test_cli_gsn_reports_the_unstable_gait_and_a_bisected_step_limit(sim, table1_gait, capsys):
     """`pvpdw gsn --json` on a small scan: the 1-period gait is reported unstable without a
-    number; each limit survives while the first failure, at most 1e-5 m further, falls."""
+    number; each limit survives while the first failure, at most the bisection's resolution
+    (1e-8 m) further, falls."""
     assert main(["gsn", "--json", "--steps", "20", "--survive", "50", "--scan-step", "0.002",
                  "--scan-to", "0.006"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -55,7 +56,7 @@ def test_cli_gsn_reports_the_unstable_gait_and_a_bisected_step_limit(sim, table1
         edge = phase[key]
         assert edge is not None and 0 < edge < 0.006
         assert survives(sim, start, mf_params(gait), sign * edge)
-        assert not survives(sim, start, mf_params(gait), sign * (edge + 1e-5))
+        assert not survives(sim, start, mf_params(gait), sign * (edge + phase["resolution"]))
 
 
 def test_cli_gsn_refuses_bad_input(capsys):

@@ -66,7 +66,7 @@ def cmd_gsn(args: argparse.Namespace) -> int:
     print(f"stable {out['stable_gait']['period']}-period gait; GSN over K = {out['K']} strikes:")
     for ph in out["phases"]:
         def edge(v):
-            return "none up to the scan's end" if v is None else f"{v:.5f} m"
+            return "none up to the scan's end" if v is None else f"{v:.8f} m"
         print(f"  step at the strike ending step {ph['phase']}: GSN {ph['gsn_linear']:.10g} (linearized), "
               f"{ph['gsn_fmu']:.10g} (FMU); max step down {edge(ph['max_step_down'])}, up "
               f"{edge(ph['max_step_up'])}; tolerated beyond: down {ph['tolerated_beyond_down']}, "
@@ -164,7 +164,7 @@ def _controlled(args: argparse.Namespace) -> int:
         print(f"no GSN: {out['why']}")
     else:
         def edge(v):
-            return "none up to the scan's end" if v is None else f"{v:.5f} m"
+            return "none up to the scan's end" if v is None else f"{v:.8f} m"
         print(f"1-period gait held by {args.controller}: GSN {out['gsn_fmu']:.10g} over K = {out['K']} strikes "
               f"(FMUs); max step down {edge(out['max_step_down'])}, up {edge(out['max_step_up'])}")
     return 0

@@ -14,7 +14,8 @@ from collections.abc import Mapping, Sequence
 SURVIVE_STEPS = 50
 SCAN_STEP = 1e-3      # m
 SCAN_TO = 0.1         # m (the input dh's range is +-0.5 m)
-RESOLUTION = 1e-5     # m
+RESOLUTION = 1e-8     # m: the edge to about 1e-6 of a mm-sized limit (a comparison with an
+                      # independent computation to 1e-5 relative needs it; 10 more bisections than 1e-5 m)
 
 
 def survives(sim, state: Sequence[float], params: Mapping[str, float], dh: float,
