@@ -1,28 +1,33 @@
 """MFPT from a Markov chain on a mesh of the step map (Byl & Tedrake 2009).
 
 The mesh: points of the post-impact state (theta1, theta2, dtheta1, dtheta2; after an uneven
-step the posture is not symmetric, so the whole state), grown from the gait's post-impact
-states over the states the walker reaches. Each point is stepped over the quadrature nodes of
-dh ~ N(0, sigma^2): `bins` equal bins over +-`z_max` sigma (the outer ones open), each node
-carrying its bin's probability. Each outcome gets a fate: it fell, it is doomed (it falls
-within `probe` steps on level ground) or safe; where the fate changes between neighbouring
-nodes, the edge in dh is bisected to `edge_tol` sigma and becomes the cells' boundary. An
-outcome goes to the nearest mesh point of its fate, or becomes a new point when that is
-farther than resolution * (1 + d / grading) (distances in units of each coordinate's spread
-after one step from the gait, `scales`; d the outcome's distance from the gait), up to
-`max_points`. A fall goes to the absorbing state.
+step the posture is not symmetric, so the whole state): the gait's post-impact states, then
+the states `pilots` seeded walks on the terrain reach, each kept when it is farther than
+resolution * (1 + d / grading) from every kept point of its fate (distances in units of each
+coordinate's spread after one step from the gait, `scales`; d the state's distance from the
+gait), up to `max_points`. Each point is stepped over the quadrature nodes of dh ~ N(0,
+sigma^2): `bins` equal bins over +-`z_max` sigma (the outer ones open), each node carrying its
+bin's probability. Each outcome gets a fate: it fell, it is doomed (it falls within `probe`
+steps on level ground) or safe; where the fate changes between neighbouring nodes, the edge in
+dh is bisected to `edge_tol` sigma and becomes the cells' boundary. An outcome goes to the
+nearest mesh point of its fate; a fall to the absorbing state.
+
+Why pilots and a fine spacing far out: the snapping of an outcome to a mesh point adds a
+spread of the order of the spacing at every step, and the open loop's gait is weakly damped,
+so its walks roam 10 to 20 spreads from the gait before they fall. A mesh grown from the gait
+over every outcome, coarsening as 1 + d/2, was 25 to 35 % short there; at 1 + d/8 it passed
+5000 points at 1 mm (the tails of the quadrature spawn points nobody walks to). The pilots
+put the points where walks go. docs/robustness-of-gaits.md gives the measurements.
 
 With Q the transitions among the mesh points, the expected number of steps before the fall
 from point i is t_i = [(I - Q)^-1 1]_i - 1 (the fatal step is not counted, as in the Monte
 Carlo runs); the MFPT is t at the gait's point. The metastable estimate 1 / (1 - lambda_2),
-lambda_2 the largest eigenvalue of Q, is reported beside it. docs/robustness-of-gaits.md
-compares both with Monte Carlo: they agree only where the MFPT is short (below about 8).
+lambda_2 the largest eigenvalue of Q, is reported beside it.
 """
 from __future__ import annotations
 
 import math
 import time
-from collections import deque
 
 import numpy as np
 from scipy import sparse
@@ -32,7 +37,7 @@ from scipy.stats import norm
 from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.progress import Progress
 
-from .terrain import check_sigma
+from .terrain import check_sigma, rough_terrain
 from .walker import Walker
 
 BINS = 21
@@ -40,8 +45,11 @@ Z_MAX = 5.0
 EDGE_TOL = 1e-3        # in units of sigma
 RESOLUTION = 0.5       # in units of each coordinate's spread
 MAX_POINTS = 3000
-GRADING = 2.0          # the mesh coarsens with the distance from the gait (in spreads)
+GRADING = 8.0          # the mesh coarsens with the distance from the gait (in spreads)
 PROBE = 10             # level-ground steps that tell a doomed state from a safe one
+PILOTS = 200           # walks whose states place the mesh
+PILOT_STEPS = 1000     # steps of a pilot walk at most
+PILOT_SEED = 1_000_003  # their terrains' seed, not one a Monte Carlo study uses by default
 
 
 def quadrature(sigma: float, bins: int = BINS, z_max: float = Z_MAX) -> tuple[np.ndarray, np.ndarray]:
@@ -115,9 +123,22 @@ def _outcomes(sim, walker, x, sigma, nodes, bounds, edge_tol, probe):
     return out, max(0.0, 1.0 - sum(p for _, _, p in out))
 
 
+def pilot_states(sim, walker: Walker, sigma: float, pilots: int = PILOTS, steps: int = PILOT_STEPS,
+                 seed: int = PILOT_SEED) -> np.ndarray:
+    """The post-impact states of `pilots` walks from the gait over rough terrain (run i walks
+    `rough_terrain(steps, sigma, seed, run=i)`; a seed of its own, so the mesh is not fitted to
+    the Monte Carlo runs' terrains), in the order they were reached."""
+    out = []
+    for i in range(pilots):
+        r = walker.walk(sim, rough_terrain(steps, sigma, seed, run=i))
+        out += [s["state_plus"] for s in r.steps]
+    return np.array(out, dtype=float).reshape(-1, 4)
+
+
 def markov_chain(sim, walker: Walker, sigma: float, bins: int = BINS, z_max: float = Z_MAX,
                  resolution: float = RESOLUTION, max_points: int = MAX_POINTS, edge_tol: float = EDGE_TOL,
-                 probe: int = PROBE, grading: float = GRADING, progress: bool = True) -> dict:
+                 probe: int = PROBE, grading: float = GRADING, pilots: int = PILOTS,
+                 pilot_steps: int = PILOT_STEPS, progress: bool = True) -> dict:
     """The mesh, its transitions (sparse Q, fall probabilities) and what they give."""
     sigma = check_sigma(sigma)
     if not (isinstance(resolution, (int, float)) and resolution > 0 and math.isfinite(resolution)):
@@ -130,49 +151,54 @@ def markov_chain(sim, walker: Walker, sigma: float, bins: int = BINS, z_max: flo
     else:
         nodes, bounds = quadrature(sigma, bins, z_max)
         scale = scales(sim, walker, sigma)
-    pts = np.zeros((max_points, 4))
-    fates = np.zeros(max_points, dtype=int)
-    n = 0
-    for x in walker.cycle:
-        pts[n] = x
-        n += 1
-    n_cycle = n
-    queue = deque(range(n))
-    rows, cols, vals, fall = [], [], [], {}
-    capped, far, done = 0, 0.0, 0
+    pts, fates = _mesh(sim, walker, sigma, scale, resolution, grading, max_points, probe, pilots, pilot_steps)
+    n = len(pts)
+    rows, cols, vals, fall = [], [], [], np.zeros(n)
+    capped, far = 0, 0.0
     bar = Progress(["mesh"], [n], enabled=progress, unit="points")
     try:
-        while queue:
-            i = queue.popleft()
+        for i in range(n):
             outs, fall[i] = _outcomes(sim, walker, pts[i], sigma, nodes, bounds, edge_tol, probe)
             for y, fate, p in outs:
-                gap = np.sqrt(np.sum(((y - pts[:n]) / scale) ** 2, axis=1))
-                d = gap.copy()
-                d[fates[:n] != fate] = np.inf     # never snap across the level-ground fate
-                j = int(np.argmin(d))
-                if d[j] > resolution * (1.0 + float(np.min(gap[:n_cycle])) / grading):
-                    if n < max_points:
-                        pts[n], fates[n], j = y, fate, n
-                        queue.append(n)
-                        n += 1
-                    elif np.isfinite(d[j]):
-                        capped += 1
-                        far = max(far, float(d[j]))
-                    else:   # no mesh point of this fate and no room: the nearest of any
-                        capped += 1
-                        j = int(np.argmin(gap))
+                gap = np.sqrt(np.sum(((y - pts) / scale) ** 2, axis=1))
+                d = np.where(fates == fate, gap, np.inf)   # never snap across the level-ground fate
+                j = int(np.argmin(d)) if np.isfinite(d).any() else int(np.argmin(gap))
+                if gap[j] > _spacing(gap[:len(walker.cycle)], resolution, grading):
+                    capped += 1                            # beyond the states the pilots reached
+                    far = max(far, float(gap[j]))
                 rows.append(i)
                 cols.append(j)
                 vals.append(p)
-            done += 1
-            bar.totals[0] = n
-            bar.update(0, done)
+            bar.update(0, i + 1)
     finally:
         bar.close()
     Q = sparse.csr_matrix((vals, (rows, cols)), shape=(n, n))
-    f = np.array([fall[i] for i in range(n)])
-    return {"Q": Q, "fall": f, "points": pts[:n], "scale": scale, "nodes": nodes, "capped": capped,
+    return {"Q": Q, "fall": fall, "points": pts, "scale": scale, "nodes": nodes, "capped": capped,
             "farthest_capped": far, "build_s": time.perf_counter() - t0}
+
+
+def _spacing(gap_to_cycle: np.ndarray, resolution: float, grading: float) -> float:
+    """The mesh spacing at a state whose distances from the gait's states are `gap_to_cycle`."""
+    return resolution * (1.0 + float(np.min(gap_to_cycle)) / grading)
+
+
+def _mesh(sim, walker, sigma, scale, resolution, grading, max_points, probe, pilots, pilot_steps):
+    """The gait's states, then each pilot state farther than the spacing from every point of its
+    level-ground fate so far (up to max_points); and the points' fates."""
+    cycle = np.array(walker.cycle, dtype=float)
+    pts = np.zeros((max(max_points, len(cycle)), 4))
+    pts[:len(cycle)] = cycle
+    fates = np.full(len(pts), SAFE)
+    n = len(cycle)
+    for y in pilot_states(sim, walker, sigma, pilots, pilot_steps) if sigma > 0 else ():
+        if n >= max_points:
+            break
+        fate = _fate(sim, walker, y, probe)
+        gap = np.sqrt(np.sum(((y - pts[:n]) / scale) ** 2, axis=1))
+        if np.min(gap[fates[:n] == fate], initial=np.inf) > _spacing(gap[:len(cycle)], resolution, grading):
+            pts[n], fates[n] = y, fate
+            n += 1
+    return pts[:n], fates[:n]
 
 
 def solve_chain(chain: dict) -> dict:
