@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.robustness import markov as mk
 from pvpdw_cosim.robustness.mfpt import monte_carlo
 from pvpdw_cosim.robustness.walker import make_walker
@@ -43,3 +44,12 @@ def test_pilots_place_the_mesh_from_a_seed_of_their_own(sim, table1):
     extra = a["points"][len(table1.cycle):]
     assert len(extra) > 0 and all(np.min(np.abs(pilots - p).sum(axis=1)) == 0 for p in extra)
     assert rough_terrain(5, 0.004, mk.PILOT_SEED, run=0) != rough_terrain(5, 0.004, 0, run=0)
+
+
+def test_bad_mesh_sizes_are_clear_errors(sim, table1):
+    for kw, msg in ((dict(pilots=-1), "pilots must be a whole number >= 0, got -1"),
+                    (dict(pilot_steps=0), "pilot_steps must be a whole number >= 1, got 0"),
+                    (dict(max_points=2.5), "max_points must be a whole number >= 1, got 2.5")):
+        with pytest.raises(InputError) as e:
+            mk.markov_chain(sim, table1, 0.004, progress=False, **kw)
+        assert str(e.value) == msg

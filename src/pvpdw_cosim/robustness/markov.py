@@ -143,8 +143,9 @@ def markov_chain(sim, walker: Walker, sigma: float, bins: int = BINS, z_max: flo
     sigma = check_sigma(sigma)
     if not (isinstance(resolution, (int, float)) and resolution > 0 and math.isfinite(resolution)):
         raise InputError(f"the mesh resolution must be a positive number, got {resolution!r}")
-    if isinstance(max_points, bool) or not isinstance(max_points, (int, np.integer)) or max_points < 1:
-        raise InputError(f"max_points must be a whole number >= 1, got {max_points!r}")
+    for name, value, low in (("max_points", max_points, 1), ("pilots", pilots, 0), ("pilot_steps", pilot_steps, 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise InputError(f"{name} must be a whole number >= {low}, got {value!r}")
     t0 = time.perf_counter()
     if sigma == 0:
         nodes, bounds, scale = np.zeros(1), np.array([-np.inf, np.inf]), np.ones(4)
