@@ -14,10 +14,12 @@ nearest mesh point of its fate; a fall to the absorbing state.
 
 Why pilots and a fine spacing far out: the snapping of an outcome to a mesh point adds a
 spread of the order of the spacing at every step, and the open loop's gait is weakly damped,
-so its walks roam 10 to 20 spreads from the gait before they fall. A mesh grown from the gait
-over every outcome, coarsening as 1 + d/2, was 25 to 35 % short there; at 1 + d/8 it passed
-5000 points at 1 mm (the tails of the quadrature spawn points nobody walks to). The pilots
-put the points where walks go. docs/robustness-of-gaits.md gives the measurements.
+so its walks spread over 8 to 18 spreads (standard deviations) before they fall. A mesh grown
+from the gait over every outcome, coarsening as 1 + d/2, was 25 to 35 % short there; at
+1 + d/8 it passed 5000 points at 1 mm (the tails of the quadrature spawn points nobody walks
+to). The pilots put the points where walks go; where walks are very long (Table I at 0.5 mm)
+they reach the fall boundary thinly and the chain is long. docs/robustness-of-gaits.md gives
+the measurements.
 
 With Q the transitions among the mesh points, the expected number of steps before the fall
 from point i is t_i = [(I - Q)^-1 1]_i - 1 (the fatal step is not counted, as in the Monte
