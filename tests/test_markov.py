@@ -8,7 +8,7 @@ import pytest
 from pvpdw_cosim.errors import InputError
 from pvpdw_cosim.robustness import markov as mk
 from pvpdw_cosim.robustness.mfpt import monte_carlo
-from pvpdw_cosim.robustness.walker import make_walker
+from pvpdw_cosim.robustness.walkers import make_walker
 
 SIGMAS = (0.003, 0.004, 0.005)
 # a small chain (the defaults take minutes): coarser mesh, 5-step level-ground probe, 60 pilots
