@@ -165,6 +165,15 @@ def test_cli_defaults_agree_with_the_features():
     from pvpdw_cosim.cli.args import FMU_MODELS
     from pvpdw_cosim.systems.controllers import MODELS
     assert tuple(MODELS) == FMU_MODELS
+    import argparse
+
+    from pvpdw_cosim.cli import robustness as cli_robustness
+    from pvpdw_cosim.robustness import markov
+    sub = argparse.ArgumentParser().add_subparsers()
+    cli_robustness.add_rough_parsers(sub)
+    mfpt = sub.choices["mfpt"].parse_args(["--sigma", "0.001"])
+    assert (mfpt.resolution, mfpt.bins, mfpt.max_points, mfpt.pilots) == \
+        (markov.RESOLUTION, markov.BINS, markov.MAX_POINTS, markov.PILOTS)
 
 
 def test_one_entry_point():

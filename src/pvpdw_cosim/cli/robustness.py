@@ -195,12 +195,15 @@ def add_rough_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=count, default=0, help="terrain seed (default 0)")
     p.add_argument("--max-steps", type=positive_int, default=10_000, metavar="L",
                    help="step limit of a run (default 10000)")
-    # (the defaults are robustness.markov's RESOLUTION, BINS, MAX_POINTS: not imported here,
+    # (the defaults are robustness.markov's RESOLUTION, BINS, MAX_POINTS, PILOTS: not imported here,
     # since that module imports scipy and the parser must stay cheap to build)
     p.add_argument("--resolution", type=positive, default=0.5, help="Markov mesh spacing, in "
                    "spreads of one step's outcome (default 0.5)")
     p.add_argument("--bins", type=positive_int, default=21, help="Markov quadrature nodes in dh (odd, default 21)")
     p.add_argument("--max-points", type=positive_int, default=3000, help="Markov mesh size cap (default 3000)")
+    p.add_argument("--pilots", type=count, default=200, metavar="N",
+                   help="Markov: seeded pilot walks whose states make the mesh (default 200; where "
+                        "walks are long, e.g. Table I at 0.5 mm, 2000 with --max-points 12000)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (default: a LocalCluster)")
     p.add_argument("--workers", type=positive_int, help="LocalCluster workers (default: the CPU count)")
     p.add_argument("--serial", action="store_true", help="Monte Carlo in this process, without Dask")
@@ -238,7 +241,7 @@ def cmd_mfpt(args: argparse.Namespace) -> int:
     out_path = output_file(args.out, (".json",)) if args.out else None
     res = mfpt_study(parameters(args.param), args.sigma, _controllers(args), args.method, runs=args.runs,
                      seed=args.seed, max_steps=args.max_steps, resolution=args.resolution, bins=args.bins,
-                     max_points=args.max_points, scheduler=args.scheduler, workers=args.workers,
+                     max_points=args.max_points, pilots=args.pilots, scheduler=args.scheduler, workers=args.workers,
                      serial=args.serial, progress=not args.quiet)
     if out_path:
         write_json_atomic(out_path, res)

@@ -170,9 +170,10 @@ METHODS = ("montecarlo", "markov", "both")
 def mfpt_study(params: dict | None, sigmas: Sequence[float], controllers: Sequence[str] = ("none",),
                method: str = "montecarlo", runs: int = RUNS, seed: int = 0, max_steps: int = MAX_STEPS,
                resolution: float | None = None, bins: int | None = None, max_points: int | None = None,
-               scheduler: str | None = None, workers: int | None = None, serial: bool = False,
-               progress: bool = True) -> dict:
-    """MFPT at each sigma for each controller by `method` (montecarlo, markov or both)."""
+               pilots: int | None = None, scheduler: str | None = None, workers: int | None = None,
+               serial: bool = False, progress: bool = True) -> dict:
+    """MFPT at each sigma for each controller by `method` (montecarlo, markov or both);
+    resolution, bins, max_points, pilots: the Markov mesh's (markov.markov_chain's defaults)."""
     from pvpdw_cosim.simulate import Simulator
 
     from . import markov as mk
@@ -186,8 +187,8 @@ def mfpt_study(params: dict | None, sigmas: Sequence[float], controllers: Sequen
         (check_chain if method != "montecarlo" else check_controller)(ctrl)
     sigmas = [check_sigma(s) for s in sigmas]
     check_counts(runs, max_steps, seed)
-    chain_kw = {k: v for k, v in (("resolution", resolution), ("bins", bins), ("max_points", max_points))
-                if v is not None}
+    chain_kw = {k: v for k, v in (("resolution", resolution), ("bins", bins), ("max_points", max_points),
+                                  ("pilots", pilots)) if v is not None}
     results = []
     mc = method in ("montecarlo", "both")
     with contextlib.ExitStack() as stack:
