@@ -20,7 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BURNERS = 2
-COMMAND = "python3 -m ruff check . && python3 -m pytest -q -rs -n auto"
+COMMAND = "python3 -m ruff check . && python3 -m pytest -q -rs -n auto --dist worksteal"
 
 
 def _load() -> str:

@@ -49,6 +49,22 @@ def dask_setup(worker) -> None:
     atlas_worker.row_task = gated
 
 
+def kill_mid_map(rows_done, running, workers, limit: float = 300.0) -> int:
+    """Once `rows_done()` >= 1 (or the map stopped `running()`), kill -9 the first of two gated
+    `workers` and open the gate on the second; the rows done at the kill. `limit` (s) bounds
+    the wait for that event on a loaded machine: it is not a pause."""
+    import time
+    deadline = time.monotonic() + limit
+    while running() and time.monotonic() < deadline and rows_done() < 1:
+        time.sleep(0.01)
+    rows = rows_done()
+    victim, survivor = workers
+    victim.send_signal(signal.SIGKILL)
+    victim.wait(30)
+    survivor.send_signal(signal.SIGUSR1)   # the rest of the map runs there
+    return rows
+
+
 def hold_after(rows: int) -> None:
     """In this process, a serial map computes `rows` rows and then waits for good before the
     next one (the test kills the process there)."""

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from row_gate import kill_mid_map
 
 from pvpdw_cosim.atlas import settle as settle_mod
 from pvpdw_cosim.atlas.grid import Settings, parse_grid
@@ -392,16 +393,7 @@ def test_a_worker_killed_mid_map_loses_nothing(tmp_path, fmu_path):
     with real_cluster(tmp_path, 2, gated=True) as cluster:
         t = threading.Thread(target=run)
         t.start()
-        deadline = time.monotonic() + 300   # a bound for the event on a loaded machine
-        while time.monotonic() < deadline and t.is_alive():
-            if _done(out) >= 1:
-                break
-            time.sleep(0.01)
-        rows_at_kill = _done(out)
-        victim, survivor = cluster["workers"]
-        victim.send_signal(signal.SIGKILL)
-        victim.wait(10)
-        survivor.send_signal(signal.SIGUSR1)   # the gate opens: the rest runs on the survivor
+        rows_at_kill = kill_mid_map(lambda: _done(out), t.is_alive, cluster["workers"])
         t.join(120)
     assert not t.is_alive() and not errors, errors
     assert 1 <= rows_at_kill <= 2 < grid.n_rows   # a row per worker, then held

@@ -11,15 +11,14 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from row_gate import kill_mid_map
 
 from pvpdw_cosim.atlas.store import CREATED, TIMING, Store, load
 
@@ -176,16 +175,7 @@ def test_a_map_on_separate_hosts_survives_a_killed_worker_and_equals_the_serial_
                                   "--scheduler", hosts["scheduler"], "--quiet", "--out", str(out)],
                        home, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + WAIT
-        while client.poll() is None and time.monotonic() < deadline:
-            if _rows_done(out) >= 1:
-                break
-            time.sleep(0.01)
-        rows_at_kill = _rows_done(out)
-        victim, survivor = hosts["workers"]
-        victim.send_signal(signal.SIGKILL)
-        victim.wait(30)
-        survivor.send_signal(signal.SIGUSR1)   # the gate opens: the rest of the map runs there
+        rows_at_kill = kill_mid_map(lambda: _rows_done(out), lambda: client.poll() is None, hosts["workers"], WAIT)
         stdout, stderr = client.communicate(timeout=WAIT)
     finally:
         _stop(client)
