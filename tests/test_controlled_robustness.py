@@ -163,3 +163,11 @@ def test_the_markov_chain_refuses_the_energy_controller(capsys):
         mfpt_study(HELD, [0.001], ["none", "energy"], "both")
     assert main(["mfpt", "--sigma", "0.001", "--controller", "energy", "--method", "markov"]) == 2
     assert "use --method montecarlo" in capsys.readouterr().err
+
+
+def test_a_passive_preset_with_a_controller_is_told_why_not(capsys):
+    """The controllers act through the PVPDW law, which a passive preset turns off: one line
+    saying so, not a hint at an option the user did not give."""
+    assert main(["gsn", "--preset", "simplest-walker", "--controller", "stepcontrol"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sets pvpdw_on itself" in err[0] and "passive preset turns the law off" in err[0]

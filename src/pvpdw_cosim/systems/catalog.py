@@ -58,7 +58,10 @@ def make_system(name: str, overrides: Mapping[str, object] | None = None,
         raise InputError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
     over = dict(parameters.check(overrides))
     if "pvpdw_on" in over:
-        raise InputError(f"pvpdw_on is set by the system {name!r}, not by --param")
+        on = bool(over["pvpdw_on"])
+        raise InputError(f"the system {name!r} sets pvpdw_on itself (it walks by the PVPDW law and its "
+                         f"controllers act through it); these parameters set pvpdw_on = {str(on).lower()}"
+                         + ("" if on else " (a passive preset turns the law off)"))
     if dphi_max is not None:
         if name != "stabilized":
             raise InputError(f"dphi_max bounds the step-to-step controller: the system {name!r} has none")
