@@ -19,6 +19,7 @@ the Monte Carlo runs and the Markov chain's mesh use `step` and `walk` below.
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,8 +82,7 @@ class Walker:
         """The slope offset held over the step that starts at post-impact state x (0 open loop)."""
         if self.controller != "stepcontrol":
             return 0.0
-        from pvpdw_cosim.systems.stepcontrol import law_values, step_law
-        return step_law(law_values(self.gain, self.s_star, self.dphi_max))([x[0], x[2], x[3]])
+        return _law(self.gain, self.s_star, self.dphi_max)([x[0], x[2], x[3]])
 
     def inputs(self, x: Sequence[float], dh: float) -> dict[str, float]:
         out = {"dh": float(dh)}
@@ -103,14 +103,21 @@ class Walker:
         if self.controller != "stepcontrol":   # no law applied from here
             return sim.run_steps(len(terrain), state=x0, params=self.params, schedule=list(terrain))
         from pvpdw_cosim.simulate import PLUS
-        from pvpdw_cosim.systems.stepcontrol import law_values, step_law
-        law = step_law(law_values(self.gain, self.s_star, self.dphi_max))
+        law = _law(self.gain, self.s_star, self.dphi_max)
 
         def plan(k: int) -> dict[str, float]:
             # called right after strike k is recorded: the FMU's post-impact outputs are its state
             x = x0 if k == 0 else sim.get(PLUS)
             return {"dh": float(terrain[min(k, len(terrain) - 1)]), "dphi": law([x[0], x[2], x[3]])}
         return sim.run_steps(len(terrain), state=x0, params=self.params, schedule=plan)
+
+
+@functools.cache
+def _law(gain: tuple[float, ...], s_star: tuple[float, ...], dphi_max: float):
+    """The step-to-step law of a stepcontrol walker, built once per gain (not once per step:
+    the Markov chain asks `dphi` at every outcome it simulates)."""
+    from pvpdw_cosim.systems.stepcontrol import law_values, step_law
+    return step_law(law_values(gain, s_star, dphi_max))
 
 
 def steps_before_fall(run, limit: int) -> int | None:
