@@ -76,6 +76,13 @@ _cache: OrderedDict[str, FMUCopy] = OrderedDict()
 _cache_lock = threading.Lock()
 
 
+def packed(path: str | Path) -> tuple[str, bytes]:
+    """(SHA-256 digest, bytes) of the FMU file at `path`: what a task carries to a worker
+    (`fmu_copy`'s arguments) and the digest a cell kind records."""
+    data = Path(path).read_bytes()
+    return hashlib.sha256(data).hexdigest(), data
+
+
 def fmu_copy(key: str, fmu: bytes) -> FMUCopy:
     """The worker's copy of the FMU with digest `key` (made from `fmu` on first use; the
     least recently used copy beyond CACHE is closed)."""
@@ -108,7 +115,6 @@ def shipped(key: str) -> Path | None:
 def companion(model: str, digest: str) -> Path:
     """The FMU of controller `model` with SHA-256 `digest`: the copy a Dask task shipped to
     this worker (`shipped`), else this machine's build of it, if it is that FMU."""
-    import hashlib
 
     from pvpdw_cosim.errors import DataError
     from pvpdw_cosim.systems.controllers import fmu_path
@@ -117,7 +123,7 @@ def companion(model: str, digest: str) -> Path:
     if path is not None:
         return path
     path = fmu_path(model)
-    if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+    if packed(path)[0] != digest:
         raise DataError(f"the {model} FMU here ({path}) is not the one the basin was made with "
                         f"(SHA-256 {digest[:12]}...): make the map afresh")
     return path

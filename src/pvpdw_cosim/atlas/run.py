@@ -519,10 +519,10 @@ def _run_dask(grid: Grid, pl: Plan, fmu_path: Path, write, summary: Summary, cli
     from distributed import as_completed
 
     from .cells import companion_fmus
+    from .fmu_copies import packed
     from .worker import row_task, seed_task
-    fmu = fmu_path.read_bytes()
-    key = hashlib.sha256(fmu).hexdigest()
-    companions = tuple((k, p.read_bytes()) for k, p in companion_fmus(grid.settings.cell).items())
+    key, fmu = packed(fmu_path)
+    companions = tuple(packed(p) for p in companion_fmus(grid.settings.cell).values())
     token = uuid.uuid4().hex[:12]
     live: dict[str, Any] = {}
     try:

@@ -182,12 +182,11 @@ def energy_cell(overrides: Mapping[str, object] | None = None, h: float = STEP_S
     """The post-impact state of the gait the energy controller holds, and a basin cell's
     controller (atlas.cells): the controller FMU's parameter values, the communication step
     and the FMU (its model and SHA-256 digest, so a Dask worker finds the copy shipped to it)."""
-    import hashlib
-
+    from pvpdw_cosim.atlas.fmu_copies import packed
     from pvpdw_cosim.systems.energy_track import CONTROLLER
     system, info = energy_system(overrides, step_size=h)
     ctrl = system.component(CONTROLLER)
-    digest = hashlib.sha256(Path(ctrl.fmu).read_bytes()).hexdigest()
+    digest, _ = packed(ctrl.fmu)
     return info["state_plus"], {"name": "energy", "values": dict(ctrl.parameters), "step_size": h,
                                 "fmu": {"model": CONTROLLER, "sha256": digest}}
 

@@ -15,7 +15,6 @@ mean, mean +- 1.96 s / sqrt(n).
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import math
 import time
 import uuid
@@ -129,11 +128,9 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, client
 def _on_dask(walker, sigma, seed, chunks, max_steps, times, bar, client, fmus, say) -> str:
     from distributed import as_completed
 
+    from pvpdw_cosim.atlas.fmu_copies import packed
     from pvpdw_cosim.atlas.run import _result
-    shipped = {}
-    for role, path in fmus.items():
-        data = Path(path).read_bytes()
-        shipped[role] = (hashlib.sha256(data).hexdigest(), data)
+    shipped = {role: packed(path) for role, path in fmus.items()}
     token = uuid.uuid4().hex[:12]
     done = 0
     futures = {}
