@@ -60,6 +60,20 @@ def test_energy_mfpt_walks_to_the_cap_on_level_ground_and_falls_at_once_on_big_s
 
 
 
+def test_ctrl_c_in_a_controlled_walk_reaches_the_caller(energy_walker):
+    """The master keeps a Ctrl-C'd run and returns it; behind the Simulator's interface that
+    would read as a short walk, and `pvpdw mfpt --controller energy` walked on through Ctrl-C.
+    The system's run raises KeyboardInterrupt instead, and the system still walks after it."""
+    def interrupt(steps):
+        raise KeyboardInterrupt
+
+    with energy_walker.session(energy_walker.fmus()) as sim:
+        with pytest.raises(KeyboardInterrupt):
+            sim.run(5, stop=interrupt)
+        again = sim.run(2)
+    assert len(again.steps) == 2 and not again.fell
+
+
 def test_the_energy_walker_refuses_the_biped_alone(energy_walker, sim):
     """On a bare biped Simulator the walk would go without the controller: an error instead."""
     with pytest.raises(InputError, match="walks in its own session"):

@@ -88,7 +88,8 @@ class SystemSim:
         """n heel strikes from `state` (the bound start state if None), or fewer when `stop(steps)`,
         asked after each strike, is true (the run then ends there, not fallen: a stop rule ends
         settled walks); `params` must be the system's own (the system is built for them);
-        schedule[k] is the floor step dh of strike k (a number or {"dh": v})."""
+        schedule[k] is the floor step dh of strike k (a number or {"dh": v}). Ctrl-C raises
+        KeyboardInterrupt, as from the Simulator, so the walks and maps above stop."""
         from pvpdw_cosim.systems.master import CosimRun
         biped = self.system.component(self.master.plant)
         if params is not None:
@@ -111,9 +112,12 @@ class SystemSim:
         def ground(t: float) -> dict:
             return {(self.master.plant, "dh"): dh[min(len(steps), len(dh) - 1)]}
         try:
-            return self.master.run(self.h, steps=n_steps, schedule=ground, on_step=on_step)
+            run = self.master.run(self.h, steps=n_steps, schedule=ground, on_step=on_step)
         except _Stop:
             return CosimRun(self.master.ordering, self.h, steps=steps, params=self.master.plant_params())
+        if run.interrupted:   # the master keeps a Ctrl-C'd run; as the Simulator, pass Ctrl-C on
+            raise KeyboardInterrupt
+        return run
 
     def run_steps(self, n: int, **kw):
         """`n` heel strikes (see `run`)."""
